@@ -1,0 +1,1 @@
+"""usv_formation_msgs_py."""

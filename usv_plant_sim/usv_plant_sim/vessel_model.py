@@ -1,0 +1,173 @@
+"""3-DOF model of an underactuated surface vessel (Dong et al., eq. 1-3).
+
+State ``X = [x, y, psi, u, v, r]``: position in the world frame [m], heading psi
+[rad, counter-clockwise from the world x axis, REP 103], body surge u and sway v
+[m/s] and yaw rate r [rad/s]. Input ``tau = [tau_u, tau_r]``: surge force [N] and yaw
+moment [N m]; sway is not actuated. Disturbance ``w = [w_u, w_v, w_r]`` in [N, N, N m].
+
+With M = diag(m11, m22, m33), D = diag(d11, d22, d33) and the C(nu) of eq. 2,
+expanding eq. 1-2 gives eq. 3::
+
+    x'   = u cos psi - v sin psi
+    y'   = u sin psi + v cos psi
+    psi' = r
+    u'   = ( m22 v r - d11 u + tau_u + w_u) / m11
+    v'   = (-m11 u r - d22 v         + w_v) / m22
+    r'   = ((m11 - m22) u v - d33 r + tau_r + w_r) / m33
+
+This module imports numpy only: the controller linearises it, the plant integrates it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
+INPUT_NAMES = ("tau_u", "tau_r")
+NX = 6
+NU = 2
+
+
+class ModelParameterError(ValueError):
+    """A vessel parameter is not a finite positive number."""
+
+
+@dataclass(frozen=True)
+class VesselParams:
+    """Rigid-body plus added mass and linear damping of one vessel (eq. 2).
+
+    The defaults are the paper's section 5.1 values (a 1:70 scale supply ship model).
+    """
+
+    m11: float = 25.8
+    """Surge mass including added mass [kg]."""
+    m22: float = 33.8
+    """Sway mass including added mass [kg]."""
+    m33: float = 2.76
+    """Yaw inertia including added inertia [kg m^2]."""
+    d11: float = 12.0
+    """Linear surge damping [kg/s]."""
+    d22: float = 17.0
+    """Linear sway damping [kg/s]."""
+    d33: float = 0.5
+    """Linear yaw damping [kg m^2/s]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ModelParameterError(f"{f.name} must be a finite positive number, got {value!r}")
+
+    @property
+    def mass(self) -> np.ndarray:
+        """Diagonal of M [kg, kg, kg m^2]."""
+        return np.array([self.m11, self.m22, self.m33])
+
+    @property
+    def damping(self) -> np.ndarray:
+        """Diagonal of D [kg/s, kg/s, kg m^2/s]."""
+        return np.array([self.d11, self.d22, self.d33])
+
+
+def rotation(psi: float) -> np.ndarray:
+    """Planar rotation R(psi) of eq. 5 (2x2), body to world."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s], [s, c]])
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wrap an angle to (-pi, pi] (notes §9: every heading error is wrapped)."""
+    wrapped = np.mod(np.asarray(angle) + math.pi, 2.0 * math.pi) - math.pi
+    wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def body_acceleration(p: VesselParams, nu: np.ndarray, tau: np.ndarray,
+                      w: np.ndarray | None = None) -> np.ndarray:
+    """nu' = M^-1 (tau + w - C(nu) nu - D nu) of eq. 35 [m/s^2, m/s^2, rad/s^2].
+
+    ``tau`` is [tau_u, tau_r]; ``w`` is the 3-vector disturbance (zero if None).
+    """
+    u, v, r = nu
+    wu, wv, wr = (0.0, 0.0, 0.0) if w is None else w
+    return np.array([
+        (p.m22 * v * r - p.d11 * u + tau[0] + wu) / p.m11,
+        (-p.m11 * u * r - p.d22 * v + wv) / p.m22,
+        ((p.m11 - p.m22) * u * v - p.d33 * r + tau[1] + wr) / p.m33,
+    ])
+
+
+def dynamics(p: VesselParams, state: np.ndarray, tau: np.ndarray,
+             w: np.ndarray | None = None) -> np.ndarray:
+    """X' = f(X, tau, w) of eq. 3; returns the 6-vector time derivative."""
+    _, _, psi, u, v, r = state
+    c, s = math.cos(psi), math.sin(psi)
+    acc = body_acceleration(p, state[3:], tau, w)
+    return np.array([u * c - v * s, u * s + v * c, r, acc[0], acc[1], acc[2]])
+
+
+def jacobians(p: VesselParams, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A = df/dX (6x6) and B = df/dtau (6x2) of eq. 3 at ``state`` (eq. 10-11).
+
+    f is affine in tau, so neither depends on the input.
+    """
+    _, _, psi, u, v, r = state
+    c, s = math.cos(psi), math.sin(psi)
+    a = np.zeros((NX, NX))
+    a[0, 2], a[0, 3], a[0, 4] = -u * s - v * c, c, -s
+    a[1, 2], a[1, 3], a[1, 4] = u * c - v * s, s, c
+    a[2, 5] = 1.0
+    a[3, 3], a[3, 4], a[3, 5] = -p.d11 / p.m11, p.m22 * r / p.m11, p.m22 * v / p.m11
+    a[4, 3], a[4, 4], a[4, 5] = -p.m11 * r / p.m22, -p.d22 / p.m22, -p.m11 * u / p.m22
+    k = (p.m11 - p.m22) / p.m33
+    a[5, 3], a[5, 4], a[5, 5] = k * v, k * u, -p.d33 / p.m33
+    b = np.zeros((NX, NU))
+    b[3, 0] = 1.0 / p.m11
+    b[5, 1] = 1.0 / p.m33
+    return a, b
+
+
+def inverse_dynamics(p: VesselParams, nu: np.ndarray, nu_dot: np.ndarray) -> np.ndarray:
+    """[tau_u, tau_r] that produces the surge and yaw accelerations ``nu_dot`` at ``nu``.
+
+    Used for the reference thrust U_d of eq. 9 (sway is not actuated, so its equation
+    is not used).
+    """
+    u, v, r = nu
+    return np.array([
+        p.m11 * nu_dot[0] - p.m22 * v * r + p.d11 * u,
+        p.m33 * nu_dot[2] - (p.m11 - p.m22) * u * v + p.d33 * r,
+    ])
+
+
+# --- Kinematic "virtual USV" model of eq. 7 (controller 1) ---------------------------
+# State [x, y, psi, v], input [u, r]: the sway follows the same damped equation as the
+# real vessel, so the virtual trajectory is one the hull can produce kinematically.
+NX_VIRTUAL = 4
+
+
+def virtual_dynamics(p: VesselParams, state: np.ndarray, inp: np.ndarray) -> np.ndarray:
+    """X_v' of eq. 7 for state [x, y, psi, v] and input [u, r]."""
+    _, _, psi, v = state
+    u, r = inp
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([u * c - v * s, u * s + v * c, r, -p.m11 / p.m22 * u * r - p.d22 / p.m22 * v])
+
+
+def virtual_jacobians(p: VesselParams, state: np.ndarray, inp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A (4x4) and B (4x2) of eq. 7 at (state, input) (eq. 10-11 with a = 0)."""
+    _, _, psi, v = state
+    u, r = inp
+    c, s = math.cos(psi), math.sin(psi)
+    a = np.zeros((NX_VIRTUAL, NX_VIRTUAL))
+    a[0, 2], a[0, 3] = -u * s - v * c, -s
+    a[1, 2], a[1, 3] = u * c - v * s, c
+    a[3, 3] = -p.d22 / p.m22
+    b = np.zeros((NX_VIRTUAL, NU))
+    b[0, 0], b[1, 0] = c, s
+    b[2, 1] = 1.0
+    b[3, 0], b[3, 1] = -p.m11 / p.m22 * r, -p.m11 / p.m22 * u
+    return a, b
