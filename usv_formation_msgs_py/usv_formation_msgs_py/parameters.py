@@ -1,0 +1,340 @@
+"""One schema for configuration: frozen dataclasses <-> ROS 2 parameters and params files.
+
+A config is a frozen dataclass whose fields carry their schema in ``metadata``::
+
+    mass: float = field(default=25.8, metadata={
+        "unit": "kg", "min": 0.0, "max": 1e3, "description": "Surge mass incl. added mass"})
+
+Recognised metadata keys: ``description`` (str), ``unit`` (str), ``min`` / ``max``
+(inclusive bounds; for tuples they bound every element), ``choices`` (allowed strings),
+``read_only`` (bool, default True: a node reads its config once, so a later
+``ros2 param set`` must fail loudly instead of being silently ignored).
+
+Field types: ``bool``, ``int``, ``float``, ``str``, tuples of one of those
+(``tuple[float, float, float]`` has a fixed length, ``tuple[float, ...]`` does not) and
+nested dataclasses, which become dotted names (``disturbance.amplitude``) and nested
+maps in YAML.
+
+- ``parameter_specs(cls)`` lists the leaves (ROS-free).
+- ``declare_dataclass(node, cls, prefix="")`` declares every leaf with a
+  ``ParameterDescriptor`` (type, description with unit and range, FloatingPointRange /
+  IntegerRange), reads the values (defaults, ``-p`` overrides, ``--params-file``),
+  builds the dataclass (which validates itself) and raises ``ParameterError`` naming the
+  parameter and what is allowed. rclpy is imported inside it only.
+- ``dataclass_to_params_yaml({"/usv0/plant": cfg})`` writes the ``--params-file`` YAML
+  (rcl format: ``<node key>: {ros__parameters: {...}}``; node keys are full names such
+  as ``/usv0/plant``, or ``/**`` for every node) without ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import typing
+from dataclasses import MISSING
+from typing import Any, Mapping
+
+import yaml
+
+SCALAR_KINDS = {bool: "bool", int: "integer", float: "double", str: "string"}
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type or outside its allowed values (message names it)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSpec:
+    """One ROS parameter derived from a dataclass leaf field."""
+
+    name: str
+    """Dotted parameter name (prefix and nested field names)."""
+    kind: str
+    """``bool``, ``integer``, ``double``, ``string`` or one of those + ``_array``."""
+    default: Any
+    """Default value (tuples for arrays), or ``dataclasses.MISSING`` for a required parameter."""
+    length: int | None = None
+    """Fixed array length, or None (scalar or variable-length array)."""
+    description: str = ""
+    unit: str = ""
+    min: float | int | None = None
+    max: float | int | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = True
+
+    @property
+    def is_array(self) -> bool:
+        return self.kind.endswith("_array")
+
+    @property
+    def element_kind(self) -> str:
+        return self.kind[: -len("_array")] if self.is_array else self.kind
+
+    def full_description(self) -> str:
+        """Description with unit, range, choices and length, as shown by ``ros2 param describe``."""
+        text = self.description or self.name
+        if self.unit:
+            text += f" [{self.unit}]"
+        if self.min is not None or self.max is not None:
+            lo = "-inf" if self.min is None else repr(self.min)
+            hi = "inf" if self.max is None else repr(self.max)
+            text += f"; range [{lo}, {hi}]" + (" per element" if self.is_array else "")
+        if self.choices:
+            text += "; one of " + ", ".join(self.choices)
+        if self.length is not None:
+            text += f"; {self.length} values"
+        return text
+
+    def allowed(self) -> str:
+        """Short statement of the allowed values, for error messages."""
+        parts = [self.kind.replace("_", " ")]
+        if self.length is not None:
+            parts.append(f"of {self.length} values")
+        if self.min is not None or self.max is not None:
+            lo = "-inf" if self.min is None else repr(self.min)
+            hi = "inf" if self.max is None else repr(self.max)
+            parts.append(f"in [{lo}, {hi}]" + (f" {self.unit}" if self.unit else ""))
+        if self.choices:
+            parts.append("one of " + ", ".join(repr(c) for c in self.choices))
+        return " ".join(parts)
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    try:
+        return typing.get_type_hints(cls)
+    except (NameError, TypeError):
+        return {f.name: f.type for f in dataclasses.fields(cls)}
+
+
+def _leaf_kind(name: str, tp: Any) -> tuple[str, int | None]:
+    if tp in SCALAR_KINDS:
+        return SCALAR_KINDS[tp], None
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis and args[0] in SCALAR_KINDS:
+            return SCALAR_KINDS[args[0]] + "_array", None
+        if args and all(a is args[0] for a in args) and args[0] in SCALAR_KINDS:
+            return SCALAR_KINDS[args[0]] + "_array", len(args)
+    raise TypeError(f"field {name!r}: type {tp!r} has no ROS parameter form "
+                    "(use bool, int, float, str, a tuple of one of them, or a dataclass)")
+
+
+def _field_default(f: dataclasses.Field) -> Any:
+    if f.default is not MISSING:
+        return f.default
+    if f.default_factory is not MISSING:
+        return f.default_factory()
+    return MISSING
+
+
+def parameter_specs(cls: type, prefix: str = "", default: Any = MISSING) -> list[ParameterSpec]:
+    """The leaf parameters of dataclass ``cls``; ``default`` is an instance whose values are defaults."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = _type_hints(cls)
+    specs: list[ParameterSpec] = []
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        tp = hints.get(f.name, f.type)
+        value = getattr(default, f.name) if default is not MISSING else _field_default(f)
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+            specs.extend(parameter_specs(tp, name, value))
+            continue
+        kind, length = _leaf_kind(name, tp)
+        md = f.metadata
+        choices = md.get("choices")
+        specs.append(ParameterSpec(
+            name=name, kind=kind, default=value, length=length,
+            description=str(md.get("description", "")), unit=str(md.get("unit", "")),
+            min=md.get("min"), max=md.get("max"),
+            choices=tuple(choices) if choices is not None else None,
+            read_only=bool(md.get("read_only", True)),
+        ))
+    return specs
+
+
+# --- values ----------------------------------------------------------------------------
+
+def _coerce(spec: ParameterSpec, value: Any) -> Any:
+    """Python value of the dataclass field from a parameter value (arrays -> tuples)."""
+    conv = {"bool": bool, "integer": int, "double": float, "string": str}[spec.element_kind]
+    if spec.is_array:
+        return tuple(conv(v) for v in value)
+    return conv(value)
+
+
+def check_value(spec: ParameterSpec, value: Any) -> str | None:
+    """Why ``value`` is not allowed for ``spec`` (length, range, choices), or None."""
+    items = list(value) if spec.is_array else [value]
+    if spec.length is not None and len(items) != spec.length:
+        return f"needs {spec.length} values, got {len(items)}"
+    for item in items:
+        if spec.element_kind == "double" and not math.isfinite(item):
+            return f"value {item!r} is not finite"
+        if spec.min is not None and item < spec.min or spec.max is not None and item > spec.max:
+            return f"value {item!r} is outside the allowed range"
+        if spec.choices is not None and item not in spec.choices:
+            return f"value {item!r} is not one of the allowed values"
+    return None
+
+
+def _build(cls: type, values: Mapping[str, Any], prefix: str) -> Any:
+    hints = _type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        tp = hints.get(f.name, f.type)
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+            kwargs[f.name] = _build(tp, values, name)
+        else:
+            kwargs[f.name] = values[name]
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as exc:
+        where = f"parameters under '{prefix}'" if prefix else f"{cls.__name__} parameters"
+        raise ParameterError(f"invalid {where}: {exc}") from exc
+
+
+def dataclass_from_values(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build ``cls`` from flat dotted values (missing ones take their defaults), checking every spec."""
+    resolved = {}
+    for spec in parameter_specs(cls, prefix):
+        if spec.name in values:
+            value = _coerce(spec, values[spec.name])
+        elif spec.default is not MISSING:
+            value = spec.default
+        else:
+            raise ParameterError(f"required parameter '{spec.name}' ({spec.allowed()}) is not set")
+        reason = check_value(spec, value)
+        if reason is not None:
+            raise ParameterError(f"parameter '{spec.name}': {reason}; allowed: {spec.allowed()}")
+        resolved[spec.name] = value
+    return _build(cls, resolved, prefix)
+
+
+def dataclass_to_params(instance: Any) -> dict[str, Any]:
+    """Nested dict of plain YAML values (lists for tuples, float for double fields)."""
+    if not dataclasses.is_dataclass(instance) or isinstance(instance, type):
+        raise TypeError(f"{instance!r} is not a dataclass instance")
+    out: dict[str, Any] = {}
+    for spec in parameter_specs(type(instance), default=instance):
+        value = _coerce(spec, spec.default)
+        if spec.is_array:
+            if len(value) == 0:
+                raise ValueError(f"parameter '{spec.name}': an empty array has no type in a params file")
+            value = list(value)
+        for item in (value if spec.is_array else [value]):
+            if spec.element_kind == "double" and not math.isfinite(item):
+                raise ValueError(f"parameter '{spec.name}': {item!r} cannot be written to a params file")
+        node = out
+        *parents, leaf = spec.name.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def dataclass_to_params_yaml(instances: Mapping[str, Any]) -> str:
+    """A ``--params-file`` YAML: ``{node_key: {"ros__parameters": {...}}}`` for each entry.
+
+    ``node_key`` is the node's full name (``/usv0/plant``), a bare node name, or ``/**``.
+    Strings that YAML would read as another type are quoted, which rcl keeps as strings.
+    """
+    doc = {key: {"ros__parameters": dataclass_to_params(inst)} for key, inst in instances.items()}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+# --- ROS side ----------------------------------------------------------------------------
+
+_ROS_TYPES = {
+    "bool": "PARAMETER_BOOL", "integer": "PARAMETER_INTEGER", "double": "PARAMETER_DOUBLE",
+    "string": "PARAMETER_STRING", "bool_array": "PARAMETER_BOOL_ARRAY",
+    "integer_array": "PARAMETER_INTEGER_ARRAY", "double_array": "PARAMETER_DOUBLE_ARRAY",
+    "string_array": "PARAMETER_STRING_ARRAY",
+}
+
+
+def parameter_descriptor(spec: ParameterSpec):
+    """rcl_interfaces/ParameterDescriptor of ``spec`` (ranges on scalars, where rcl enforces them)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+    desc = ParameterDescriptor(
+        name=spec.name, type=getattr(ParameterType, _ROS_TYPES[spec.kind]),
+        description=spec.full_description(), read_only=spec.read_only)
+    constraints = []
+    if spec.choices:
+        constraints.append("one of: " + ", ".join(spec.choices))
+    if spec.is_array and (spec.min is not None or spec.max is not None or spec.length is not None):
+        constraints.append(spec.allowed())
+    desc.additional_constraints = "; ".join(constraints)
+    if spec.kind == "double" and (spec.min is not None or spec.max is not None):
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(-math.inf if spec.min is None else spec.min),
+            to_value=float(math.inf if spec.max is None else spec.max), step=0.0)]
+    elif spec.kind == "integer" and (spec.min is not None or spec.max is not None):
+        # IntegerRange has no infinity: the int64 bounds stand in for a missing side.
+        desc.integer_range = [IntegerRange(
+            from_value=int(-(2 ** 63) if spec.min is None else spec.min),
+            to_value=int(2 ** 63 - 1 if spec.max is None else spec.max), step=1)]
+    return desc
+
+
+def declare_dataclass(node, cls: type, prefix: str = "", *, reject_unknown: bool = True) -> Any:
+    """Declare every leaf of ``cls`` on ``node``, read the values and build the dataclass.
+
+    Raises ParameterError naming the parameter for: a wrong type (e.g. ``-p period:=1``
+    for a double: write ``1.0``), a value outside its range or choices, a missing required
+    parameter, a failed dataclass validation, and (``reject_unknown``) an override under
+    ``prefix`` that names no field (a typo would otherwise be ignored silently).
+    """
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.parameter import Parameter
+
+    specs = parameter_specs(cls, prefix)
+    values: dict[str, Any] = {}
+    for spec in specs:
+        desc = parameter_descriptor(spec)
+        empty_default = spec.default is not MISSING and spec.is_array and len(spec.default) == 0
+        if spec.default is MISSING or empty_default:
+            # rclpy cannot infer a type from "no value" or an empty list: give the type.
+            first = Parameter.Type(desc.type)
+        else:
+            first = list(_coerce(spec, spec.default)) if spec.is_array else _coerce(spec, spec.default)
+        try:
+            param = node.declare_parameter(spec.name, first, desc)
+        except InvalidParameterTypeException as exc:
+            hint = " (write a decimal point, e.g. 1.0 instead of 1)" if spec.element_kind == "double" else ""
+            raise ParameterError(f"parameter '{spec.name}' must be a {spec.allowed()}{hint}: {exc}") from exc
+        except InvalidParameterValueException as exc:
+            raise ParameterError(f"parameter '{spec.name}' is out of range; allowed: {spec.allowed()} ({exc})") from exc
+        value = param.value
+        if value is None:
+            if empty_default:
+                value = spec.default
+            else:
+                raise ParameterError(f"required parameter '{spec.name}' ({spec.allowed()}) is not set")
+        values[spec.name] = value
+
+    if reject_unknown:
+        known = {s.name for s in specs}
+        overrides = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public accessor
+        scope = f"{prefix}." if prefix else ""
+        unknown = sorted(n for n in overrides if n.startswith(scope) and n not in known
+                         and not node.has_parameter(n))
+        if unknown:
+            hints = []
+            for n in unknown:
+                close = difflib.get_close_matches(n, sorted(known), n=1)
+                hints.append(f"'{n}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
+            raise ParameterError(f"unknown parameter(s) {', '.join(hints)} for {cls.__name__}")
+    return dataclass_from_values(cls, values, prefix)
+
+
+def format_params(instance: Any) -> str:
+    """The instance as params-file YAML body, for logging what a node runs with."""
+    return yaml.safe_dump(dataclass_to_params(instance), sort_keys=False, default_flow_style=None)

@@ -1,0 +1,54 @@
+"""QoS profiles of the usv-formation graph, each with the reason for its policies.
+
+- Data topics (odom, thrust, virtual_odom, disturbance, formation reference): RELIABLE,
+  because in lockstep one lost sample stalls the whole run (the plant waits for the
+  thrust that answers its odometry); KEEP_LAST with an explicit depth, never KEEP_ALL:
+  reliable + keep-all makes a publisher block on a stalled subscriber and finally raise
+  ``RCLError: cannot publish data`` (ros2_notes). In lockstep at most one sample per topic
+  is in flight, so 50 is far more than needed while still bounding memory when a
+  subscriber (the recorder) falls behind for ~10 s of a 5 Hz realtime run. VOLATILE: a
+  late joiner must not receive stale states as if they were new.
+- Status: RELIABLE depth 10. It is low rate (~1 Hz) and a reader only needs the latest.
+- /clock: the publisher is RELIABLE depth 10 (what rosbag2 play and simulators offer); a
+  reliable writer matches both the best-effort depth-1 subscription that ``use_sim_time``
+  creates (``CLOCK_SUBSCRIBER``) and a reliable recorder.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+DATA_DEPTH = 50
+"""History depth of data topics (see module docstring)."""
+
+DATA = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=DATA_DEPTH,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""odom, thrust, virtual_odom, disturbance, formation reference (publishers and subscribers)."""
+
+STATUS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""/<id>/status DiagnosticArray."""
+
+CLOCK_PUBLISHER = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""The one /clock publisher of a run."""
+
+CLOCK_SUBSCRIBER = QoSProfile(
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""What rclpy's TimeSource subscribes with (ticks can be dropped; never drive lockstep by it)."""
