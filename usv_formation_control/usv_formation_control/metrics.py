@@ -452,7 +452,16 @@ def vessel_rows(vessel_metrics: Iterable[Mapping[str, Any]]) -> list[str]:
         names.extend(k for k, _ in flatten(m))
     top = [n.split(".", 1)[0] for n in names]
     order = ordered_keys(top, VESSEL_SCHEMA_KEYS)
-    return sorted(dict.fromkeys(names), key=lambda n: (order.index(n.split(".", 1)[0]), n))
+    return sorted(dict.fromkeys(names), key=lambda n: (order.index(n.split(".", 1)[0]), _sub_rank(n), n))
+
+
+_SUB_ORDER = ("median", "p99", "max")
+
+
+def _sub_rank(dotted: str) -> int:
+    """Statistics in reading order (median, p99, max), other sub-keys after them."""
+    last = dotted.rsplit(".", 1)[-1] if "." in dotted else ""
+    return _SUB_ORDER.index(last) if last in _SUB_ORDER else len(_SUB_ORDER)
 
 
 def format_value(value: Any) -> str:
