@@ -19,6 +19,10 @@ from typing import Protocol
 import numpy as np
 
 
+class QPSettingsError(ValueError):
+    """A backend setting is out of range; the message names the field (e.g. 'IPMSettings.max_iter')."""
+
+
 @dataclass
 class QPProblem:
     """One QP instance; arrays are float64, C-contiguous."""
