@@ -201,10 +201,12 @@ def test_reference_rejects_bad_source_and_layout():
 
 # --- status -----------------------------------------------------------------------------
 
-# ROS strings are C strings: NUL is rejected (test_status_special_values), not generated.
-texts = st.text(alphabet=st.characters(blacklist_characters="\x00"), max_size=30)
+# ROS strings are UTF-8 C strings: NUL and lone surrogates are rejected
+# (test_status_special_values), not generated.
+ros_chars = st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00")
+texts = st.text(alphabet=ros_chars, max_size=30)
 status_values = st.dictionaries(
-    st.text(alphabet=st.characters(blacklist_characters="\x00"), min_size=1, max_size=12),
+    st.text(alphabet=ros_chars, min_size=1, max_size=12),
     st.one_of(st.floats(allow_nan=False), st.integers(min_value=-(2 ** 70), max_value=2 ** 70),
               st.from_regex(r"\A[a-z_ ]{0,12}\Z")),
     max_size=8)
@@ -240,6 +242,8 @@ def test_status_special_values():
         cv.status_to_msg(0.0, "usv0", "plant", 4, "", {})
     with pytest.raises(ValueError):
         cv.status_to_msg(0.0, "usv0", "plant", 0, "cut\x00here", {})
+    with pytest.raises(ValueError):
+        cv.status_to_msg(0.0, "usv0", "plant", 0, "", {"k": "\ud800"})
 
 
 # --- validation -------------------------------------------------------------------------

@@ -1,6 +1,8 @@
 """usv_formation_msgs_py: topic names, QoS profiles, message conversions and the parameter bridge.
 
-Import the submodules you need (``topics``, ``qos``, ``conversions``, ``validation``,
-``parameters``); nothing is imported here so that ``topics`` and ``validation`` stay
-cheap and ROS-free.
+Import the submodules you need: ``topics`` (names, ROS-free), ``qos``, ``conversions``
+(the only place that builds or reads messages), ``services`` (``~/start``),
+``validation`` (ROS-free checks of decoded values) and ``parameters`` (dataclass <->
+ROS parameters; its YAML writer works without ROS). Nothing is imported here, so that
+the ROS-free modules stay importable where rclpy is not.
 """

@@ -48,6 +48,10 @@ from usv_plant_sim.frames import NS_PER_S, quaternion_to_yaw, time_to_ns, yaw_to
 
 from . import topics
 
+# The message classes imported above (Odometry, WrenchStamped, DiagnosticArray, Clock,
+# MultiDOFJointTrajectory) are part of this module's API: nodes pass them to
+# create_publisher / create_subscription instead of importing message packages.
+
 REFERENCE_SOURCES = ("virtual_leader", "leader")
 """Allowed ``joint_names[0]`` of a formation reference (eq. 32 during the transition, eq. 34 after)."""
 
@@ -324,9 +328,15 @@ def status_to_msg(t: float | None, vessel_id: str, node_kind: str, level: int, m
     if level not in (OK, WARN, ERROR, STALE):
         raise ValueError(f"status level must be 0 (OK), 1 (WARN), 2 (ERROR) or 3 (STALE), got {level!r}")
     texts = [message, node_kind, *values.keys(), *(v for v in values.values() if isinstance(v, str))]
-    if any("\x00" in str(s) for s in texts):
-        # ROS strings are C strings: a NUL would silently cut the text on the wire.
-        raise ValueError("status texts must not contain NUL characters")
+    for text in texts:
+        # ROS strings are UTF-8 C strings: a NUL would silently cut the text on the wire,
+        # a lone surrogate would fail only at publish time.
+        if "\x00" in str(text):
+            raise ValueError(f"status text {text!r} contains a NUL character")
+        try:
+            str(text).encode("utf-8")
+        except UnicodeEncodeError as exc:
+            raise ValueError(f"status text {text!r} is not valid UTF-8: {exc}") from None
     status = DiagnosticStatus(
         level=bytes([int(level)]),
         name=status_name(vessel_id, node_kind),

@@ -324,8 +324,9 @@ def declare_dataclass(node, cls: type, prefix: str = "", *, reject_unknown: bool
         known = {s.name for s in specs}
         overrides = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public accessor
         scope = f"{prefix}." if prefix else ""
+        # qos_overrides.* are declared later, by publishers created with QoSOverridingOptions.
         unknown = sorted(n for n in overrides if n.startswith(scope) and n not in known
-                         and not node.has_parameter(n))
+                         and not n.startswith("qos_overrides.") and not node.has_parameter(n))
         if unknown:
             hints = []
             for n in unknown:

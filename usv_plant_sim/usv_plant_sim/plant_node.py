@@ -1,0 +1,300 @@
+"""ROS 2 node around the Plant core: one vessel's true dynamics (eq. 3 with disturbance).
+
+Graph (docs interfaces.md), names relative so ``-r __ns:=/<id>`` places them:
+
+- publishes ``odom`` (nav_msgs/Odometry), ``disturbance`` (geometry_msgs/WrenchStamped,
+  the true w(t_k)), ``status`` (diagnostic_msgs/DiagnosticArray) and, if
+  ``publish_clock``, ``/clock``; all stamped with the simulation time t_k = k h;
+- subscribes ``thrust`` (geometry_msgs/WrenchStamped, stamped like the odometry it answers);
+- serves ``~/start`` (std_srvs/Trigger) to start a run that waits for its graph.
+
+Two modes (parameter ``mode``):
+
+- ``lockstep``: after the start, publish step 0; on each thrust whose stamp equals the
+  current step's stamp, step the plant once and publish step k+1. Thrusts with any other
+  stamp are ignored (and counted). Simulation time advances only through answers, so
+  the run is deterministic whatever the machine's speed. Waiting longer than
+  ``command_timeout_s`` (wall) for the answer only warns (level WARN in status).
+- ``realtime``: a steady-clock timer of period h steps the plant with the latest thrust
+  (zero-order hold); a watchdog zeroes the thrust when none arrived for
+  ``command_timeout_s``.
+
+Start: with ``start_when_matched`` the node starts once ``odom`` has at least
+``expected_odom_subscribers`` matched subscriptions and ``thrust`` has a matched
+publisher (polled on the steady clock); otherwise it waits for ``~/start`` (or
+``PlantNode.start()`` in-process). After ``duration_s`` it stops stepping, having
+published the last sample, and keeps spinning so that recorders receive everything.
+
+Parameters: the fields of ``PlantNodeConfig`` (see ``plant_config.py``), declared with
+units and ranges; ``dry_run:=true`` declares and logs them, then exits 0.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from usv_formation_msgs_py import conversions, qos, services, topics, validation
+from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params
+
+from .frames import time_to_ns
+from .plant_config import PlantNodeConfig
+
+NODE_KIND = "plant"
+SUPERVISE_PERIOD_S = 0.02
+"""Steady-clock period of the start poll, the lockstep stall check and the status heartbeat."""
+
+
+class PlantNode(Node):
+    """One vessel's plant; several can share one executor (in-process tests)."""
+
+    def __init__(self, node_name: str = "plant", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self.config: PlantNodeConfig = declare_dataclass(self, PlantNodeConfig)
+        self.vessel_id = self._resolve_vessel_id()
+        if self.config.dry_run:
+            self.get_logger().info(
+                f"dry run of {self.get_fully_qualified_name()} (vessel {self.vessel_id}), parameters:\n"
+                + format_params(self.config))
+            return
+        cfg = self.config
+        self.plant = cfg.plant()
+        self.final_step = cfg.final_step
+        self.state = "waiting"  # -> running -> finished
+        self.level = conversions.OK
+        self.message = "waiting for start"
+        self.ignored_commands = 0
+        self.nonfinite_commands = 0
+        self.applied_tau = np.zeros(2)
+        self.watchdog_tripped = False
+        self._status_every = max(1, round(cfg.status_period_s / cfg.control_period_s))
+        self._latest_tau = np.zeros(2)
+        self._latest_stamp_ns: int | None = None
+        self._last_command_wall: float | None = None
+        self._awaiting_since = time.monotonic()
+        self._started_wall: float | None = None
+        self._stall_warned_step = -1
+        self._last_status_wall = -float("inf")
+        self._last_status_key: tuple | None = None
+
+        self.odom_pub = self.create_publisher(conversions.Odometry, topics.ODOM_RELATIVE, qos.DATA)
+        self.disturbance_pub = self.create_publisher(
+            conversions.WrenchStamped, topics.DISTURBANCE_RELATIVE, qos.DATA)
+        self.status_pub = self.create_publisher(
+            conversions.DiagnosticArray, topics.STATUS_RELATIVE, qos.STATUS)
+        self.clock_pub = (self.create_publisher(conversions.Clock, topics.CLOCK, qos.CLOCK_PUBLISHER)
+                          if cfg.publish_clock else None)
+        self.thrust_sub = self.create_subscription(
+            conversions.WrenchStamped, topics.THRUST_RELATIVE, self._on_thrust, qos.DATA)
+        self.start_srv = self.create_service(
+            services.StartService, topics.START_SERVICE_RELATIVE, self._on_start_service)
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._supervise_timer = self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
+        self._step_timer = None
+        self.get_logger().info(
+            f"plant {self.vessel_id}: mode {cfg.mode}, h = {cfg.control_period_s} s, "
+            f"duration {cfg.duration_s or 'unbounded'} s, clock {'on' if cfg.publish_clock else 'off'}, "
+            f"start {'when matched' if cfg.start_when_matched else 'on ~/start'}")
+        self._publish_status(force=True)
+
+    # --- set-up helpers -------------------------------------------------------------------
+    def _resolve_vessel_id(self) -> str:
+        ns_last = self.get_namespace().rstrip("/").rsplit("/", 1)[-1]
+        vid = self.config.vessel_id
+        if not vid:
+            try:
+                return topics.check_vessel_id(ns_last)
+            except ValueError:
+                raise ParameterError(
+                    f"parameter 'vessel_id' is empty and the namespace {self.get_namespace()!r} is not a "
+                    "vessel id: pass -p vessel_id:=<id> or -r __ns:=/<id>") from None
+        if vid != ns_last:
+            self.get_logger().warning(
+                f"vessel_id {vid!r} differs from the namespace {self.get_namespace()!r}: topics and frames disagree")
+        return vid
+
+    # --- start ----------------------------------------------------------------------------
+    def graph_ready(self) -> bool:
+        """odom has the expected matched subscriptions and thrust a matched publisher."""
+        return (self.odom_pub.get_subscription_count() >= self.config.expected_odom_subscribers
+                and self.thrust_sub.get_publisher_count() >= 1)
+
+    def start(self) -> bool:
+        """Publish step 0 and start stepping; False if already started."""
+        if self.state != "waiting":
+            return False
+        self.state = "running"
+        self.level = conversions.OK
+        self.message = "running"
+        now = time.monotonic()
+        self._awaiting_since = now
+        self._started_wall = now
+        self._publish_sample()
+        if self.config.mode == "realtime" and self.state == "running":
+            self._step_timer = self.create_timer(self.config.control_period_s, self._realtime_step,
+                                                 clock=self._steady)
+        return True
+
+    def _on_start_service(self, request, response):
+        started = self.start()
+        return services.fill_start_response(
+            response, started, "started" if started else f"not started: already {self.state}")
+
+    # --- stepping -------------------------------------------------------------------------
+    @property
+    def stamp_ns(self) -> int:
+        """Stamp of the current step k [ns]."""
+        return time_to_ns(self.plant.t)
+
+    def _publish_sample(self) -> None:
+        """Publish odom, disturbance (and /clock) of the current step; finish at duration_s."""
+        p, vid, stamp = self.plant, self.vessel_id, self.stamp_ns
+        self.odom_pub.publish(conversions.state_to_odometry(None, p.state, vid, stamp_ns=stamp))
+        self.disturbance_pub.publish(
+            conversions.disturbance_to_wrench(None, p.disturbance_now(), vid, stamp_ns=stamp))
+        if self.clock_pub is not None:
+            self.clock_pub.publish(conversions.clock_msg(None, stamp_ns=stamp))
+        if self.final_step is not None and p.k >= self.final_step:
+            self.state = "finished"
+            self.message = f"finished at step {p.k} (t = {p.t} s)"
+            if self._step_timer is not None:
+                self._step_timer.cancel()
+            self.get_logger().info(self.message)
+            self._publish_status(force=True)
+        elif p.k % self._status_every == 0:
+            self._publish_status(force=True)
+
+    def _step(self, tau: np.ndarray) -> None:
+        self.applied_tau = self.plant.limits.clamp(np.asarray(tau, dtype=float))
+        self.plant.step(tau)
+        self._awaiting_since = time.monotonic()
+        self._publish_sample()
+
+    def _on_thrust(self, msg) -> None:
+        stamp_ns, tau = conversions.wrench_to_thrust(msg)
+        if self.state != "running":
+            self.ignored_commands += 1
+            return
+        reason = validation.check_finite(tau, "thrust")
+        if reason is not None:
+            # The core clamps a non-finite entry to 0; count it so that status shows it.
+            self.nonfinite_commands += 1
+            self.get_logger().warning(f"{reason}; non-finite entries are applied as 0", throttle_duration_sec=1.0)
+        if self.config.mode == "lockstep":
+            if stamp_ns != self.stamp_ns:
+                self.ignored_commands += 1
+                self.get_logger().debug(f"ignored thrust stamped {stamp_ns} ns, waiting for {self.stamp_ns} ns")
+                return
+            self._last_command_wall = time.monotonic()
+            if self.level != conversions.OK:
+                self.level, self.message = conversions.OK, "running"
+            self._step(tau)
+        else:
+            # Realtime: hold the latest command that answers a published sample.
+            if stamp_ns > self.stamp_ns or (self._latest_stamp_ns is not None and stamp_ns < self._latest_stamp_ns):
+                self.ignored_commands += 1
+                return
+            self._latest_tau = tau
+            self._latest_stamp_ns = stamp_ns
+            self._last_command_wall = time.monotonic()
+
+    def _realtime_step(self) -> None:
+        if self.state != "running":
+            return
+        # Silence is measured from the last command, or from the start before the first one.
+        last = self._last_command_wall if self._last_command_wall is not None else self._started_wall
+        tripped = time.monotonic() - last > self.config.command_timeout_s
+        if tripped != self.watchdog_tripped:
+            self.watchdog_tripped = tripped
+            if tripped:
+                self.level = conversions.WARN
+                self.message = f"watchdog: no thrust for {self.config.command_timeout_s} s, thrust zeroed"
+                self.get_logger().warning(self.message)
+            else:
+                self.level, self.message = conversions.OK, "running"
+        self._step(np.zeros(2) if tripped else self._latest_tau)
+
+    # --- supervision and status -----------------------------------------------------------
+    def _command_age(self) -> float | None:
+        return None if self._last_command_wall is None else time.monotonic() - self._last_command_wall
+
+    def _supervise(self) -> None:
+        cfg = self.config
+        now = time.monotonic()
+        if self.state == "waiting" and cfg.start_when_matched and self.graph_ready():
+            self.get_logger().info("graph matched: starting")
+            self.start()
+        elif (self.state == "running" and cfg.mode == "lockstep"
+              and now - self._awaiting_since > cfg.command_timeout_s and self._stall_warned_step != self.plant.k):
+            self._stall_warned_step = self.plant.k
+            self.level = conversions.WARN
+            self.message = (f"no thrust stamped {self.stamp_ns} ns (step {self.plant.k}) "
+                            f"after {cfg.command_timeout_s} s")
+            self.get_logger().warning(self.message)
+        if now - self._last_status_wall >= cfg.status_period_s:
+            self._publish_status(force=True)
+        else:
+            self._publish_status(force=False)
+
+    def status_values(self) -> dict[str, float | int | str]:
+        age = self._command_age()
+        return {
+            "mode": self.config.mode,
+            "state": self.state,
+            "step": int(self.plant.k),
+            "t_s": float(self.plant.t),
+            "last_command_age_s": -1.0 if age is None else float(age),
+            "ignored_commands": int(self.ignored_commands),
+            "nonfinite_commands": int(self.nonfinite_commands),
+            "tau_u_applied": float(self.applied_tau[0]),
+            "tau_r_applied": float(self.applied_tau[1]),
+            "watchdog": ("tripped" if self.watchdog_tripped else "ok") if self.config.mode == "realtime" else "off",
+            "odom_subscribers": int(self.odom_pub.get_subscription_count()),
+            "thrust_publishers": int(self.thrust_sub.get_publisher_count()),
+        }
+
+    def _publish_status(self, force: bool) -> None:
+        """Publish when forced (period, step multiple) or when state, level or watchdog changed."""
+        key = (self.state, self.level, self.watchdog_tripped)
+        if not force and key == self._last_status_key:
+            return
+        self._last_status_key = key
+        self._last_status_wall = time.monotonic()
+        if self.state == "waiting":
+            self.message = (f"waiting for start: odom {self.odom_pub.get_subscription_count()}/"
+                            f"{self.config.expected_odom_subscribers} subscribers, thrust "
+                            f"{self.thrust_sub.get_publisher_count()}/1 publishers")
+        self.status_pub.publish(conversions.status_to_msg(
+            None, self.vessel_id, NODE_KIND, self.level, self.message, self.status_values(),
+            stamp_ns=self.stamp_ns))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``plant_node``; exit 0 on SIGINT/SIGTERM or dry run, 2 on a bad parameter."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlantNode()
+        if node.config.dry_run:
+            return 0
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f"plant_node: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
