@@ -74,30 +74,62 @@ class IPMSettings:
             raise QPSettingsError(f"IPMSettings.step_factor must be < 1, got {self.step_factor!r}")
 
 
-def inequality_form(qp: QPProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(h', t, rows) of eq. 22: ``h' z <= t`` for every finite bound of ``qp``.
+@dataclass(frozen=True)
+class InequalityStructure:
+    """The constant part of eq. 22's ``h' z <= t`` for one QP layout (A and which bounds are finite).
 
     With G = [I; A] (the n + m two-sided rows of the QP), h' stacks G[upper] and
     -G[lower]; ``rows`` gives the row of G behind each of the p one-sided rows.
-    Shapes: h' (p, n), t (p,), rows (p,), p <= 2 (n + m).
     """
-    g_rows = np.vstack([np.eye(qp.n), qp.A])
-    upper = np.concatenate([qp.ub, qp.ubA])
-    lower = np.concatenate([qp.lb, qp.lbA])
-    iu = np.flatnonzero(np.isfinite(upper))
-    il = np.flatnonzero(np.isfinite(lower))
-    ht = np.vstack([g_rows[iu], -g_rows[il]])
-    t = np.concatenate([upper[iu], -lower[il]])
-    return ht, t, np.concatenate([iu, il])
+
+    a: np.ndarray
+    """A (m, n), a private copy used to recognise the same layout on the next call."""
+    finite: np.ndarray
+    """(2 (n + m),) bool: which of [ub, ubA, lb, lbA] are finite."""
+    ht: np.ndarray
+    """h' (p, n)."""
+    h: np.ndarray
+    """h (n, p), C-contiguous."""
+    a_t: np.ndarray
+    """A' (n, m), C-contiguous."""
+    rows: np.ndarray
+    """(p,) row of G behind each one-sided row."""
+
+    @classmethod
+    def of(cls, qp: QPProblem, finite: np.ndarray) -> InequalityStructure:
+        g_rows = np.vstack([np.eye(qp.n), qp.A])
+        n_g = g_rows.shape[0]
+        iu = np.flatnonzero(finite[:n_g])
+        il = np.flatnonzero(finite[n_g:])
+        ht = np.vstack([g_rows[iu], -g_rows[il]])
+        return cls(a=qp.A.copy(), finite=finite, ht=ht, h=np.ascontiguousarray(ht.T),
+                   a_t=np.ascontiguousarray(qp.A.T), rows=np.concatenate([iu, il]))
+
+
+def inequality_form(qp: QPProblem) -> tuple[np.ndarray, np.ndarray]:
+    """(h', t) of eq. 22: the rows ``h' z <= t`` for every finite bound of ``qp``.
+
+    Shapes (p, n) and (p,) with p <= 2 (n + m): h' = [I; A; -I; -A] and
+    t = [ub; ubA; -lb; -lbA] without the rows whose bound is infinite.
+    """
+    t_all = np.concatenate([qp.ub, qp.ubA, -qp.lb, -qp.lbA])
+    st = InequalityStructure.of(qp, np.isfinite(t_all))
+    return st.ht, t_all[st.finite]
 
 
 class InteriorPointSolver:
-    """Primal-dual interior-point QP backend (eq. 23-29), numpy + LAPACK Cholesky."""
+    """Primal-dual interior-point QP backend (eq. 23-29), numpy + LAPACK Cholesky.
+
+    Iterates start cold on every call; only the constraint structure (h' and friends,
+    which depends on A and on which bounds are finite, not on their values) is reused
+    while it does not change.
+    """
 
     name = "ipm"
 
     def __init__(self, settings: IPMSettings | None = None) -> None:
         self.settings = settings if settings is not None else IPMSettings()
+        self._structure: InequalityStructure | None = None
 
     def solve(self, qp: QPProblem) -> QPSolution:
         """Solve ``qp`` from a cold start; ``solve_time_s`` covers all of this call."""
@@ -107,20 +139,29 @@ class InteriorPointSolver:
         return QPSolution(z=z, status=status, iterations=it,
                           solve_time_s=time.perf_counter() - t0, info=info)
 
+    def _layout(self, qp: QPProblem) -> tuple[InequalityStructure, np.ndarray]:
+        """The (cached) structure for ``qp`` and its right-hand side t."""
+        t_all = np.concatenate([qp.ub, qp.ubA, -qp.lb, -qp.lbA])
+        finite = np.isfinite(t_all)
+        st = self._structure
+        if (st is None or st.a.shape != qp.A.shape or not np.array_equal(st.finite, finite)
+                or not np.array_equal(st.a, qp.A)):
+            st = self._structure = InequalityStructure.of(qp, finite)
+        return st, (t_all if st.rows.shape[0] == t_all.shape[0] else t_all[finite])
+
     def _solve(self, qp: QPProblem) -> tuple[np.ndarray, str, int, dict]:
         cfg = self.settings
         H, g = qp.H, qp.g
         n = g.shape[0]
-        ht, t, rows = inequality_form(qp)
+        st, t = self._layout(qp)
+        ht, h, a_t, rows = st.ht, st.h, st.a_t, st.rows
         p = t.shape[0]
         if p == 0:  # no finite bound: the unconstrained minimiser
             chol, info = dpotrf(H, lower=1, clean=0)
             if info != 0:
                 return np.zeros(n), "numerical_error", 0, {"reason": "H not positive definite"}
             return dpotrs(chol, -g, lower=1)[0], "solved", 0, {}
-        h = np.ascontiguousarray(ht.T)  # (n, p): the columns h_j of eq. 23
-        a_mat = qp.A
-        a_t = np.ascontiguousarray(a_mat.T)
+        a_mat = st.a
         n_g = n + a_mat.shape[0]
         scale_p = max(1.0, float(np.max(np.abs(t))))
         g_inf = float(np.max(np.abs(g)))

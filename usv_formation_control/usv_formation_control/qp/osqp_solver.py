@@ -62,6 +62,8 @@ class OSQPSettings:
     """Solve the KKT system on the guessed active set after ADMM (see module docstring)."""
     warm_starting: bool = True
     """Start from the previous solution (mapped to the new whitened coordinates)."""
+    whiten: bool = True
+    """Solve the whitened problem; False hands OSQP H itself (kept for the benchmark)."""
 
     def __post_init__(self) -> None:
         for name in ("eps_abs", "eps_rel"):
@@ -82,6 +84,7 @@ class OSQPSolver:
         self._solver: osqp.OSQP | None = None
         self._shape: tuple[int, int] | None = None
         self._rows: np.ndarray | None = None  # Fortran-ordered [L^-T; A L^-T] buffer
+        self._p_idx: tuple[np.ndarray, np.ndarray] | None = None  # upper triangle of H, CSC order
         self._z_prev: np.ndarray | None = None
         self.setups = 0
         """How many times the OSQP workspace was (re)built."""
@@ -90,27 +93,39 @@ class OSQPSolver:
         """Solve ``qp``; ``solve_time_s`` includes the whitening (Cholesky, L^-1, A L^-T)."""
         t0 = time.perf_counter()
         n, m = qp.n, qp.m
-        chol, info = dpotrf(qp.H, lower=1, clean=1)
-        if info != 0:
-            return QPSolution(z=np.full(n, np.nan), status="numerical_error", iterations=0,
-                              solve_time_s=time.perf_counter() - t0,
-                              info={"reason": "H is not positive definite"})
-        l_inv, _ = dtrtri(chol, lower=1)  # L^-1, lower triangular
-        w_mat = l_inv.T  # L^-T: z = L^-T y
-        q = l_inv @ qp.g
+        cfg = self.settings
         lower = np.concatenate([qp.lb, qp.lbA])
         upper = np.concatenate([qp.ub, qp.ubA])
+        if cfg.whiten:
+            chol, info = dpotrf(qp.H, lower=1, clean=1)
+            if info != 0:
+                return QPSolution(z=np.full(n, np.nan), status="numerical_error", iterations=0,
+                                  solve_time_s=time.perf_counter() - t0,
+                                  info={"reason": "H is not positive definite"})
+            l_inv, _ = dtrtri(chol, lower=1)  # L^-1, lower triangular
+            w_mat = l_inv.T  # L^-T: z = L^-T y
+            q = l_inv @ qp.g
+        else:
+            chol = w_mat = None
+            q = qp.g
 
-        cfg = self.settings
         if self._solver is None or self._shape != (n, m):
             rows = np.empty((n + m, n), order="F")
-            rows[:n] = w_mat
-            rows[n:] = qp.A @ w_mat
-            # Dense CSC pattern with explicit zeros, so later values always fit it.
-            pattern = sp.csc_matrix((rows.ravel(order="F"), np.tile(np.arange(n + m), n),
-                                     np.arange(n + 1) * (n + m)), shape=(n + m, n))
+            self._fill_rows(rows, qp, w_mat)
+            # Dense CSC patterns with explicit zeros, so later values always fit them.
+            a_pattern = sp.csc_matrix((rows.ravel(order="F"), np.tile(np.arange(n + m), n),
+                                       np.arange(n + 1) * (n + m)), shape=(n + m, n))
+            if cfg.whiten:
+                p_pattern = sp.identity(n, format="csc")
+            else:
+                iu = np.triu_indices(n)
+                order = np.lexsort((iu[0], iu[1]))  # column-major upper triangle
+                self._p_idx = (iu[0][order], iu[1][order])
+                p_pattern = sp.csc_matrix((qp.H[self._p_idx], self._p_idx[0],
+                                           np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])),
+                                          shape=(n, n))
             self._solver = osqp.OSQP()
-            self._solver.setup(sp.identity(n, format="csc"), q, pattern, lower, upper,
+            self._solver.setup(p_pattern, q, a_pattern, lower, upper,
                                verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                                max_iter=cfg.max_iter, polishing=cfg.polishing,
                                warm_starting=cfg.warm_starting)
@@ -120,16 +135,19 @@ class OSQPSolver:
             self.setups += 1
         else:
             rows = self._rows
-            rows[:n] = w_mat
-            rows[n:] = qp.A @ w_mat
-            self._solver.update(q=q, l=lower, u=upper, Ax=rows.ravel(order="F"))
+            self._fill_rows(rows, qp, w_mat)
+            if cfg.whiten:
+                self._solver.update(q=q, l=lower, u=upper, Ax=rows.ravel(order="F"))
+            else:
+                self._solver.update(q=q, l=lower, u=upper, Ax=rows.ravel(order="F"),
+                                    Px=qp.H[self._p_idx])
             if cfg.warm_starting:
                 if self._z_prev is not None:
-                    self._solver.warm_start(x=chol.T @ self._z_prev)
+                    self._solver.warm_start(x=self._z_prev if chol is None else chol.T @ self._z_prev)
                 else:  # the last solve failed: do not start from its iterates
                     self._solver.warm_start(x=np.zeros(n), y=np.zeros(n + m))
         res = self._solver.solve(raise_error=False)
-        z = w_mat @ res.x
+        z = res.x if w_mat is None else w_mat @ res.x
         elapsed = time.perf_counter() - t0
         status = _STATUS.get(res.info.status, res.info.status.replace(" ", "_"))
         self._z_prev = z if status == "solved" and np.all(np.isfinite(z)) else None
@@ -137,3 +155,14 @@ class OSQPSolver:
                           info={"osqp_status": res.info.status, "status_polish": int(res.info.status_polish),
                                 "osqp_run_time_s": float(res.info.run_time),
                                 "prim_res": float(res.info.prim_res), "dual_res": float(res.info.dual_res)})
+
+    @staticmethod
+    def _fill_rows(rows: np.ndarray, qp: QPProblem, w_mat: np.ndarray | None) -> None:
+        """Constraint matrix rows [L^-T; A L^-T] (whitened) or [I; A] into ``rows``."""
+        n = qp.n
+        if w_mat is None:
+            rows[:n] = np.eye(n)
+            rows[n:] = qp.A
+        else:
+            rows[:n] = w_mat
+            rows[n:] = qp.A @ w_mat
