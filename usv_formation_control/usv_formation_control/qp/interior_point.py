@@ -1,8 +1,8 @@
 """The paper's primal-dual interior-point method for the condensed MPC QP (eq. 22-29).
 
 The two-sided bounds of :class:`QPProblem` are stacked into the one-sided form of eq. 22,
-``h' z <= t`` with ``h' = [I; -I; A; -A]`` and ``t = [ub; -lb; ubA; -lbA]`` (rows with an
-infinite bound are dropped). With slacks s = t - h' z >= 0 and multipliers mu >= 0 the
+``h' z <= t`` with ``h' = [I; A; -I; -A]`` and ``t = [ub; ubA; -lb; -lbA]`` (eq. 22 lists
+the same rows as [I; -I; M; -M]; rows with an infinite bound are dropped). With slacks s = t - h' z >= 0 and multipliers mu >= 0 the
 perturbed KKT system of eq. 25-26 is::
 
     r_d = H z + g + h mu = 0        (dual residual)
@@ -23,9 +23,14 @@ ds_aff * dmu_aff to r_c. The step length is the fraction-to-boundary rule of eq.
 alpha = min(1, eta * min(alpha_s, alpha_mu)) with eta = 0.995 (eq. 29 itself has eta = 1,
 which would put iterates on the boundary where mu s = 0 and the method stalls).
 
-Iterations stop (status 'solved') when, as in the paper, |f^{m+1} - f^m| < eps and the
-complementarity mean(mu s) <= delta, and in addition the primal and dual residuals are
-small (the paper's two tests alone accept a point that is not yet feasible). Otherwise
+Iterations stop (status 'solved') when, as in the paper, |f^{m+1} - f^m| is below eps
+(relative to |f^m|) and the complementarity is below delta, and in addition the primal
+and dual residuals are small (the paper's two tests alone accept a point that is not yet
+feasible). Complementarity is measured as the duality gap mu's = p mean(mu s) relative to
+max(1, z' H z): at a feasible point f(z) - f* <= mu's and ||z - z*||_H^2 <= 2 mu's, so
+delta bounds the squared relative error of z in the H norm. An absolute or |f|-relative
+delta does not work here: f* reaches -1e9 on the dynamic QPs (|g| up to 1e8) while z is a
+few tens of N, and a gap of 1e-10 |f| still leaves 0.3 N of error. Otherwise
 the status is 'max_iter', 'infeasible' (the multipliers diverge while the primal residual
 does not fall, the usual sign of an empty feasible set) or 'numerical_error' (Cholesky
 failure or non-finite values). Cold start every call (the paper warm-starts nothing).
@@ -33,6 +38,7 @@ failure or non-finite values). Cold start every call (the paper warm-starts noth
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, fields
 
@@ -51,7 +57,7 @@ class IPMSettings:
     eps_objective: float = 1e-13
     """eps of the paper: |f^{m+1} - f^m| <= eps * max(1, |f^m|)."""
     delta_complementarity: float = 1e-16
-    """delta of the paper: mean(mu s) <= delta * max(1, |f|) (gap, in units of f)."""
+    """delta of the paper: mu's <= delta * max(1, z' H z) (see the module docstring)."""
     tol_primal: float = 1e-9
     """||r_p||_inf <= tol_primal * max(1, ||t||_inf)."""
     tol_dual: float = 1e-12
@@ -234,7 +240,7 @@ class InteriorPointSolver:
                 if (rp_inf <= cfg.tol_primal * scale_p
                         and rd_inf <= cfg.tol_dual * max(1.0, g_inf, float(np.abs(hz).max()))):
                     return z, "solved", it - 1, info
-            if not np.isfinite(f_new):
+            if not math.isfinite(f_new):
                 return z, "numerical_error", it - 1, {"reason": "non-finite iterate"}
             if float(mu.max()) > cfg.divergence_mu * max(1.0, g_inf):
                 rp_inf = float(np.abs(r_p).max())
@@ -253,7 +259,7 @@ class InteriorPointSolver:
             mu_avg = gap / p
             v_aff = v + alpha_aff * dv
             mu_aff = float(v_aff[:p] @ v_aff[p:]) / p
-            sigma = (mu_aff / mu_avg) ** 3
+            sigma = (mu_aff / mu_avg) ** 3 if mu_avg > 0.0 else 0.0
             # Corrector: tau = sigma * mean(mu s) and Mehrotra's second-order term ds dmu.
             q = q + (ds * dmu - sigma * mu_avg) / s
             dz = direction(chol, r_d, r_p, w, q)
