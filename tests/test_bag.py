@@ -1,0 +1,568 @@
+"""Bag writer/reader against independent readers (rosbags, mcap_ros2), damage tolerance.
+
+No ROS processes: rclpy is only used to serialise messages (``serialize_message``), so the
+bytes in the bag are exactly what a publisher would send.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from builtin_interfaces.msg import Duration as DurationMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Transform, Twist, WrenchStamped
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from usv_formation_control.bag import msg_definitions
+from usv_formation_control.bag.reader import BagError, open_bag
+from usv_formation_control.bag.writer import (
+    BagWriteError,
+    BagWriter,
+    qos_profile_dict,
+    qos_profiles_yaml,
+)
+
+TYPES = {
+    "/usv0/odom": "nav_msgs/msg/Odometry",
+    "/usv0/thrust": "geometry_msgs/msg/WrenchStamped",
+    "/usv0/status": "diagnostic_msgs/msg/DiagnosticArray",
+    "/formation/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+STEPS = 120
+T0 = 1_000_000_000_000  # 1000 s
+DT = 10_000_000  # 10 ms between steps
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _stamp(k: int) -> tuple[int, int]:
+    t = T0 + k * DT
+    return t // 1_000_000_000, t % 1_000_000_000
+
+
+def make_message(topic: str, k: int):
+    """Message number k of a topic, with values derived from k (the expected values)."""
+    sec, nsec = _stamp(k)
+    if topic == "/usv0/odom":
+        m = Odometry()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.header.frame_id = "world"
+        m.child_frame_id = "usv0/base_link"
+        m.pose.pose.position.x = 0.5 * k
+        m.pose.pose.position.y = -0.25 * k
+        m.pose.pose.orientation.z = math.sin(0.01 * k)
+        m.pose.pose.orientation.w = math.cos(0.01 * k)
+        m.twist.twist.linear.x = 1.0 + 1e-3 * k
+        m.twist.twist.angular.z = -1e-4 * k
+        m.pose.covariance[0] = float(k)
+        m.pose.covariance[35] = 2.0 * k
+        return m
+    if topic == "/usv0/thrust":
+        m = WrenchStamped()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.header.frame_id = "usv0/base_link"
+        m.wrench.force.x = 10.0 + k
+        m.wrench.torque.z = -0.5 * k
+        return m
+    if topic == "/usv0/status":
+        m = DiagnosticArray()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if k % 7 == 0 else DiagnosticStatus.OK,
+                              name="usv0/controller", message=f"step {k}", hardware_id="usv0")
+        st.values = [KeyValue(key="mode", value=str(k % 2)),
+                     KeyValue(key="solve_ms", value=f"{0.1 * k:.3f}")]
+        m.status = [st]
+        return m
+    if topic == "/formation/reference":
+        m = MultiDOFJointTrajectory()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.header.frame_id = "world"
+        m.joint_names = ["reference"]
+        p = MultiDOFJointTrajectoryPoint()
+        tr = Transform()
+        tr.translation.x, tr.translation.y = 2.0 * k, 3.0
+        tr.rotation.w = 1.0
+        tw = Twist()
+        tw.linear.x = 0.1 * k
+        acc = Twist()
+        acc.angular.z = 0.01 * k
+        p.transforms, p.velocities, p.accelerations = [tr], [tw], [acc]
+        p.time_from_start = DurationMsg(sec=0, nanosec=k)
+        m.points = [p]
+        return m
+    m = Clock()
+    m.clock.sec, m.clock.nanosec = sec, nsec
+    return m
+
+
+def check_values(topic: str, k: int, m) -> None:
+    """Assert a decoded message (any reader's object model) carries message k's values."""
+    sec, nsec = _stamp(k)
+    if topic == "/clock":
+        assert (m.clock.sec, m.clock.nanosec) == (sec, nsec)
+        return
+    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (sec, nsec)
+    if topic == "/usv0/odom":
+        assert m.header.frame_id == "world" and m.child_frame_id == "usv0/base_link"
+        assert m.pose.pose.position.x == 0.5 * k and m.pose.pose.position.y == -0.25 * k
+        assert m.pose.pose.orientation.z == math.sin(0.01 * k)
+        assert m.pose.pose.orientation.w == math.cos(0.01 * k)
+        assert m.twist.twist.linear.x == 1.0 + 1e-3 * k
+        assert m.twist.twist.angular.z == -1e-4 * k
+        cov = list(m.pose.covariance)
+        assert len(cov) == 36 and cov[0] == float(k) and cov[35] == 2.0 * k
+        assert sum(abs(c) for c in cov[1:35]) == 0.0
+    elif topic == "/usv0/thrust":
+        assert m.wrench.force.x == 10.0 + k and m.wrench.torque.z == -0.5 * k
+    elif topic == "/usv0/status":
+        (st,) = m.status
+        assert st.level == (1 if k % 7 == 0 else 0)
+        assert (st.name, st.message, st.hardware_id) == ("usv0/controller", f"step {k}", "usv0")
+        assert [(v.key, v.value) for v in st.values] == [("mode", str(k % 2)),
+                                                         ("solve_ms", f"{0.1 * k:.3f}")]
+    elif topic == "/formation/reference":
+        assert list(m.joint_names) == ["reference"]
+        (p,) = m.points
+        assert p.transforms[0].translation.x == 2.0 * k and p.transforms[0].rotation.w == 1.0
+        assert p.velocities[0].linear.x == 0.1 * k
+        assert p.accelerations[0].angular.z == 0.01 * k
+        assert (p.time_from_start.sec, p.time_from_start.nanosec) == (0, k)
+
+
+def expected_stream() -> list[tuple[str, int, int]]:
+    """(topic, k, log_time) in write order; log time strictly increasing."""
+    out = []
+    topics = list(TYPES)
+    for k in range(STEPS):
+        for j, topic in enumerate(topics):
+            out.append((topic, k, T0 + k * DT + j * 1000))
+    return out
+
+
+QOS = qos_profiles_yaml([qos_profile_dict(depth=100)])
+QOS_BE = qos_profiles_yaml([qos_profile_dict(history="unknown", depth=0,
+                                             reliability="best_effort")])
+
+
+def write_bag(bag_dir: Path, chunk_size: int = 4096) -> list[tuple[str, int, int]]:
+    stream = expected_stream()
+    w = BagWriter(bag_dir, chunk_size=chunk_size, custom_data={"case": "test"})
+    for topic, type_name in TYPES.items():
+        w.add_topic(topic, type_name, QOS_BE if topic == "/clock" else QOS)
+    w.add_attachment("scenario.yaml", b"duration_s: 200.0\n", "application/yaml")
+    w.add_metadata("params/leader", {"N": "20", "h": 0.2})
+    for topic, k, t in stream:
+        w.write(topic, serialize_message(make_message(topic, k)), t, t - 500)
+    w.close()
+    return stream
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory) -> tuple[Path, list[tuple[str, int, int]]]:
+    d = tmp_path_factory.mktemp("bags") / "run"
+    return d, write_bag(d)
+
+
+def mcap_file(bag_dir: Path) -> Path:
+    (f,) = bag_dir.glob("*.mcap")
+    return f
+
+
+# ---------------------------------------------------------------------------------- schemas
+@pytest.mark.parametrize("type_name", sorted(set(TYPES.values())))
+def test_schema_text_parses_like_rosbags_and_mcap_ros2(type_name: str) -> None:
+    text = msg_definitions.schema_text(type_name)
+    parsed = get_types_from_msg(text, type_name)
+    # Every type in the text parses to exactly rosbags' own Jazzy definition.
+    for name, definition in parsed.items():
+        assert definition == JAZZY.fielddefs[name], name
+    # ... and the text holds the whole closure of dependencies, each once.
+    closure, todo = set(), [type_name]
+    while todo:
+        for _, (kind, sub) in JAZZY.fielddefs[todo.pop()][1]:
+            if kind in (3, 4):  # array / sequence: ((element kind, element), length)
+                kind, sub = sub[0]
+            if kind == 2 and sub not in closure:  # a message type
+                closure.add(sub)
+                todo.append(sub)
+    deps = msg_definitions.schema_types(text)
+    assert len(deps) == len(set(deps))
+    assert {d.replace("/", "/msg/", 1) for d in deps} == closure
+    assert set(parsed) == closure | {type_name}
+    # mcap_ros2 builds a decoder from it.
+    from mcap.records import Schema
+    dec = DecoderFactory().decoder_for("cdr", Schema(id=1, name=type_name, encoding="ros2msg",
+                                                     data=text.encode()))
+    assert dec is not None
+
+
+def test_schema_layout_is_rosbag2s() -> None:
+    text = msg_definitions.schema_text("nav_msgs/msg/Odometry")
+    odom = (msg_definitions.find_interface_file("nav_msgs/msg/Odometry")).read_text()
+    sep = "\n" + "=" * 80 + "\n"
+    assert text.startswith(odom + sep + "MSG: geometry_msgs/PoseWithCovariance\n")
+    # depth first, sorted per level, each type once
+    assert msg_definitions.schema_types(text) == [
+        "geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose", "geometry_msgs/Point",
+        "geometry_msgs/Quaternion", "geometry_msgs/TwistWithCovariance", "geometry_msgs/Twist",
+        "geometry_msgs/Vector3", "std_msgs/Header", "builtin_interfaces/Time"]
+    assert msg_definitions.schema_text("nav_msgs/msg/Odometry") is text  # cached
+    assert msg_definitions.type_hash("nav_msgs/msg/Odometry").startswith("RIHS01_")
+
+
+def test_dependency_rules(tmp_path: Path) -> None:
+    share = tmp_path / "share"
+    (share / "pkg_a" / "msg").mkdir(parents=True)
+    (share / "pkg_b" / "msg").mkdir(parents=True)
+    (share / "pkg_a" / "msg" / "Top.msg").write_text(textwrap.dedent("""\
+        # comment mentioning pkg_b/Nothing here
+        uint8 MODE_A=1
+        string<=8 short_name
+        wstring w
+        Header header
+        Local[] locals
+        Local[<=3] bounded
+        pkg_b/Other other  # trailing comment
+        float64[36] cov
+        """))
+    (share / "pkg_a" / "msg" / "Local.msg").write_text("pkg_b/Other o\nint32 v\n")
+    (share / "pkg_b" / "msg" / "Other.msg").write_text("bool flag\n")
+    (share / "std_msgs" / "msg").mkdir(parents=True)
+    (share / "std_msgs" / "msg" / "Header.msg").write_text("string frame_id\n")
+    dirs = (share,)
+    text = msg_definitions.schema_text("pkg_a/msg/Top", dirs)
+    assert msg_definitions.schema_types(text) == ["pkg_a/Local", "pkg_b/Other", "std_msgs/Header"]
+    with pytest.raises(msg_definitions.MessageDefinitionError):
+        msg_definitions.schema_text("pkg_a/msg/Missing", dirs)
+    with pytest.raises(msg_definitions.MessageDefinitionError):
+        msg_definitions.schema_text("not a type", dirs)
+
+
+def test_bag_modules_import_without_rclpy() -> None:
+    code = ("import sys; sys.modules['rclpy'] = None\n"
+            "from usv_formation_control.bag import open_bag, BagWriter, schema_text\n"
+            "import usv_formation_control.bag.reader, usv_formation_control.bag.writer\n"
+            "print(len(schema_text('nav_msgs/msg/Odometry')) > 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"
+
+
+# ---------------------------------------------------------------------------------- readers
+def test_own_reader_values(bag) -> None:
+    bag_dir, stream = bag
+    r = open_bag(bag_dir)
+    assert r.finished and not r.truncated and r.damage == ""
+    assert r.topics() == dict(sorted(TYPES.items()))
+    info = r.topic_info()
+    assert {t: i.message_count for t, i in info.items()} == {t: STEPS for t in TYPES}
+    assert info["/usv0/odom"].offered_qos_profiles == QOS
+    assert info["/usv0/odom"].type_hash == msg_definitions.type_hash("nav_msgs/msg/Odometry")
+    got = list(r.messages())
+    assert [(m.topic, m.log_time_ns) for m in got] == [(t, lt) for t, _, lt in stream]
+    for (topic, k, _), m in zip(stream, got):
+        check_values(topic, k, m.message)
+    recs = list(r.records(topics=["/usv0/thrust"]))
+    assert len(recs) == STEPS
+    assert all(x.publish_time_ns == x.log_time_ns - 500 for x in recs)
+    assert r.message_count == len(stream)
+    assert r.start_time_ns == stream[0][2] and r.end_time_ns == stream[-1][2]
+    (att,) = r.attachments()
+    assert (att.name, att.media_type, att.data) == ("scenario.yaml", "application/yaml",
+                                                    b"duration_s: 200.0\n")
+    meta = r.metadata()
+    assert meta["params/leader"] == {"N": "20", "h": "0.2"}
+    assert yaml.safe_load(meta["rosbag2"]["serialized_metadata"])["message_count"] == len(stream)
+
+
+def test_rosbags_decoder_option_gives_same_values(bag) -> None:
+    bag_dir, stream = bag
+    got = list(open_bag(bag_dir, decoder="rosbags").messages())
+    assert [(m.topic, m.log_time_ns) for m in got] == [(t, lt) for t, _, lt in stream]
+    for (topic, k, _), m in zip(stream, got):
+        check_values(topic, k, m.message)
+    with pytest.raises(BagError):
+        open_bag(bag_dir, decoder="nope")
+
+
+def test_rosbags_reads_bag(bag) -> None:
+    bag_dir, stream = bag
+    with RosbagsReader(bag_dir) as rr:
+        conns = {c.topic: c for c in rr.connections}
+        assert {t: c.msgtype for t, c in conns.items()} == TYPES
+        assert {t: c.msgcount for t, c in conns.items()} == {t: STEPS for t in TYPES}
+        qos = conns["/usv0/odom"].ext.offered_qos_profiles
+        assert len(qos) == 1 and qos[0].reliability.name == "RELIABLE" and qos[0].depth == 100
+        assert conns["/clock"].ext.offered_qos_profiles[0].reliability.name == "BEST_EFFORT"
+        assert rr.message_count == len(stream)
+        got = [(c.topic, t, JAZZY.deserialize_cdr(raw, c.msgtype)) for c, t, raw in rr.messages()]
+    assert [(t, lt) for t, lt, _ in got] == [(t, lt) for t, _, lt in stream]
+    for (topic, k, _), (_, _, m) in zip(stream, got):
+        check_values(topic, k, m)
+
+
+def test_mcap_ros2_decodes_bag(bag) -> None:
+    bag_dir, stream = bag
+    with open(mcap_file(bag_dir), "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count == len(stream)
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "cdr"
+            assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}
+            assert summary.schemas[ch.schema_id].encoding == "ros2msg"
+            assert summary.schemas[ch.schema_id].name == TYPES[ch.topic]
+        got = [(ch.topic, msg.log_time, dec) for _, ch, msg, dec in reader.iter_decoded_messages()]
+    assert [(t, lt) for t, lt, _ in got] == [(t, lt) for t, _, lt in stream]
+    for (topic, k, _), (_, _, m) in zip(stream, got):
+        check_values(topic, k, m)
+
+
+def test_metadata_yaml(bag) -> None:
+    bag_dir, stream = bag
+    doc = yaml.safe_load((bag_dir / "metadata.yaml").read_text())
+    info = doc["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap"
+    assert info["ros_distro"] == "jazzy"
+    assert info["relative_file_paths"] == [mcap_file(bag_dir).name]
+    assert info["message_count"] == len(stream)
+    assert info["starting_time"]["nanoseconds_since_epoch"] == stream[0][2]
+    assert info["duration"]["nanoseconds"] == stream[-1][2] - stream[0][2]
+    assert info["compression_format"] == "" and info["compression_mode"] == ""
+    assert info["custom_data"] == {"case": "test"}
+    (fi,) = info["files"]
+    assert fi["path"] == mcap_file(bag_dir).name and fi["message_count"] == len(stream)
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert set(topics) == set(TYPES)
+    for name, t in topics.items():
+        md = t["topic_metadata"]
+        assert t["message_count"] == STEPS
+        assert md["type"] == TYPES[name] and md["serialization_format"] == "cdr"
+        assert md["type_description_hash"] == msg_definitions.type_hash(TYPES[name])
+        (q,) = md["offered_qos_profiles"]
+        assert list(q) == ["history", "depth", "reliability", "durability", "deadline",
+                           "lifespan", "liveliness", "liveliness_lease_duration",
+                           "avoid_ros_namespace_conventions"]
+        assert q["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+    # The rosbag2 Metadata record carries the same BagMetadata (unwrapped).
+    r = open_bag(bag_dir)
+    assert yaml.safe_load(r.metadata()["rosbag2"]["serialized_metadata"]) == info
+
+
+def test_bare_mcap_and_dir_without_metadata(bag, tmp_path: Path) -> None:
+    bag_dir, stream = bag
+    r = open_bag(mcap_file(bag_dir))
+    assert sum(1 for _ in r.messages()) == len(stream) and not r.truncated
+    d = tmp_path / "nometa"
+    d.mkdir()
+    (d / "x_0.mcap").write_bytes(mcap_file(bag_dir).read_bytes())
+    r = open_bag(d)
+    assert r.bag_metadata is None and r.message_count == len(stream)
+    assert list(r.topics()) == sorted(TYPES)
+
+
+def test_writer_misuse(tmp_path: Path) -> None:
+    w = BagWriter(tmp_path / "b")
+    with pytest.raises(BagWriteError):
+        w.write("/nope", b"\x00\x01\x00\x00", 1)
+    w.add_topic("/c", "rosgraph_msgs/msg/Clock")
+    with pytest.raises(BagWriteError):
+        w.add_topic("/c", "rosgraph_msgs/msg/Clock")
+    with pytest.raises(BagWriteError):
+        w.add_topic("/d", "rosgraph_msgs/msg/Clock", "not: [yaml")
+    w.close()
+    w.close()  # idempotent
+    with pytest.raises(BagWriteError):
+        w.write("/c", serialize_message(Clock()), 1)
+    with pytest.raises(BagWriteError):
+        BagWriter(tmp_path / "b")  # not empty
+    r = open_bag(tmp_path / "b")
+    assert r.topics() == {"/c": "rosgraph_msgs/msg/Clock"} and r.message_count == 0
+
+
+# ---------------------------------------------------------------------------------- damage
+def _chunk_table(path: Path) -> list[tuple[int, int, int, int]]:
+    """(start offset, end offset, first log time, last log time) of each chunk."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length,
+                   c.message_start_time, c.message_end_time) for c in summary.chunk_indexes)
+
+
+def _check_prefix(r, stream, expected_n: int) -> None:
+    got = list(r.messages())
+    assert len(got) == expected_n
+    assert [(m.topic, m.log_time_ns) for m in got] == [(t, lt) for t, _, lt in stream[:expected_n]]
+    for (topic, k, _), m in zip(stream, got):
+        check_values(topic, k, m.message)
+
+
+def test_truncated_files(bag, tmp_path: Path) -> None:
+    bag_dir, stream = bag
+    src = mcap_file(bag_dir)
+    data = src.read_bytes()
+    chunks = _chunk_table(src)
+    assert len(chunks) >= 8
+    times = [lt for _, _, lt in stream]
+    data_end = chunks[-1][1]
+    cuts = [8, 9, 30, chunks[0][0] + 5, chunks[0][1] - 1, chunks[0][1], chunks[3][0] + 100,
+            (chunks[5][0] + chunks[5][1]) // 2, chunks[-1][1] - 3, len(data) - 40, len(data) - 1]
+    for cut in cuts:
+        f = tmp_path / f"cut_{cut}.mcap"
+        f.write_bytes(data[:cut])
+        r = open_bag(f)  # never raises for damage
+        complete = [c for c in chunks if c[1] <= cut]
+        last = max((c[3] for c in complete), default=None)
+        n = sum(1 for t in times if last is not None and t <= last)
+        _check_prefix(r, stream, n)
+        assert not r.finished
+        if cut < data_end:
+            assert r.truncated and r.damage, cut
+            assert r.truncated_at_ns == last
+        else:  # only the summary is missing: every message is there
+            assert n == len(stream)
+
+
+def test_bad_chunk_crc(bag, tmp_path: Path) -> None:
+    bag_dir, stream = bag
+    src = mcap_file(bag_dir)
+    data = bytearray(src.read_bytes())
+    chunks = _chunk_table(src)
+    bad = chunks[4]
+    data[(bad[0] + bad[1]) // 2] ^= 0xFF
+    f = tmp_path / "flipped.mcap"
+    f.write_bytes(bytes(data))
+    n = sum(1 for _, _, lt in stream if lt < bad[2])
+    r = open_bag(f)  # summary intact: damage is found while reading
+    _check_prefix(r, stream, n)
+    assert r.truncated and "crc" in r.damage.lower()
+    assert r.truncated_at_ns == stream[n - 1][2]
+    # The same file killed before its summary: the scan finds the bad chunk.
+    g = tmp_path / "flipped_unfinished.mcap"
+    g.write_bytes(bytes(data[:chunks[7][1]]))
+    r = open_bag(g)
+    assert r.truncated and "crc" in r.damage.lower()
+    _check_prefix(r, stream, n)
+
+
+@pytest.mark.parametrize("content", [b"", b"hello world, not a bag\n" * 20, bytes(range(256)) * 4,
+                                     b"\x89MCAP"])
+def test_not_a_bag(tmp_path: Path, content: bytes) -> None:
+    f = tmp_path / "x.mcap"
+    f.write_bytes(content)
+    with pytest.raises(BagError) as exc:
+        open_bag(f)
+    assert "\n" not in str(exc.value)
+    d = tmp_path / "dir"
+    d.mkdir()
+    (d / "x_0.mcap").write_bytes(content)
+    with pytest.raises(BagError):
+        open_bag(d)
+
+
+def test_not_a_bag_paths(tmp_path: Path) -> None:
+    with pytest.raises(BagError):
+        open_bag(tmp_path / "missing")
+    (tmp_path / "empty_dir").mkdir()
+    with pytest.raises(BagError):
+        open_bag(tmp_path / "empty_dir")
+    assert issubclass(BagError, ValueError)
+
+
+KILLED_WRITER = textwrap.dedent("""\
+    import sys, time
+    from rclpy.serialization import serialize_message
+    from nav_msgs.msg import Odometry
+    from usv_formation_control.bag.writer import BagWriter
+    w = BagWriter(sys.argv[1])
+    w.add_topic("/usv0/odom", "nav_msgs/msg/Odometry")
+    k = 0
+    t_next = time.monotonic()
+    while True:
+        m = Odometry()
+        m.pose.pose.position.x = float(k)
+        w.write("/usv0/odom", serialize_message(m), time.time_ns())
+        print(k, flush=True)
+        k += 1
+        t_next += 0.01
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    """)
+
+
+def test_killed_writer_loses_at_most_about_one_second(tmp_path: Path) -> None:
+    bag_dir = tmp_path / "killed"
+    script = tmp_path / "writer.py"
+    script.write_text(KILLED_WRITER)
+    out = tmp_path / "stdout.txt"
+    with open(out, "w") as fout:
+        proc = subprocess.Popen([sys.executable, str(script), str(bag_dir)], stdout=fout,
+                                stderr=subprocess.PIPE)
+        try:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:  # wait for the writer to be running
+                if out.stat().st_size > 0:
+                    break
+                assert proc.poll() is None, proc.stderr.read().decode()
+                time.sleep(0.02)
+            time.sleep(2.5)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    written = [int(x) for x in out.read_text().split()]
+    assert len(written) > 150
+    assert not (bag_dir / "metadata.yaml").exists()
+    r = open_bag(bag_dir)
+    got = list(r.messages())
+    assert r.truncated and r.damage
+    assert [m.message.pose.pose.position.x for m in got] == [float(i) for i in range(len(got))]
+    lost = len(written) - len(got)
+    assert 0 <= lost <= 110, f"lost {lost} messages of {len(written)} at 100 msg/s"
+    assert r.truncated_at_ns == got[-1].log_time_ns
+
+
+def test_progress_and_topic_filter(bag) -> None:
+    bag_dir, stream = bag
+    calls: list[tuple[int, int]] = []
+    r = open_bag(bag_dir, progress=lambda done, total: calls.append((done, total)))
+    got = list(r.messages(topics=["/clock"]))
+    assert [m.log_time_ns for m in got] == [lt for t, _, lt in stream if t == "/clock"]
+    assert calls and calls[-1][0] == calls[-1][1]
+    assert all(a <= b for (a, _), (b, _) in zip(calls, calls[1:]))
+
+
+def test_close_requested_during_write_is_deferred(tmp_path: Path) -> None:
+    w = BagWriter(tmp_path / "b")
+    w.add_topic("/c", "rosgraph_msgs/msg/Clock")
+    orig = w._mcap.add_message
+
+    def add_and_interrupt(**kw):  # a signal handler calling close() mid-write
+        orig(**kw)
+        w.close()
+        assert not w.closed
+
+    w._mcap.add_message = add_and_interrupt
+    w.write("/c", serialize_message(Clock()), 5)
+    assert w.closed
+    r = open_bag(tmp_path / "b")
+    assert r.finished and r.message_count == 1
+
