@@ -20,7 +20,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from usv_formation_msgs_py import conversions as cv
 from usv_formation_msgs_py import qos, topics, validation
-from usv_plant_sim.frames import NS_PER_S, measured_heading
+from usv_formation_msgs_py.frames import NS_PER_S, measured_heading
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 angle = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False, allow_infinity=False)

@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from usv_formation_msgs_py import conversions as cv
 from usv_formation_msgs_py import qos, services, topics
 from usv_plant_sim.disturbance import SinusoidalDisturbance
-from usv_plant_sim.frames import measured_heading, time_to_ns
+from usv_formation_msgs_py.frames import measured_heading, time_to_ns
 from usv_plant_sim.plant import Plant, ThrustLimits
 from usv_plant_sim.plant_node import PlantNode
 from usv_plant_sim.vessel_model import VesselParams

@@ -44,7 +44,7 @@ from geometry_msgs.msg import Transform, Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
-from usv_plant_sim.frames import NS_PER_S, quaternion_to_yaw, time_to_ns, yaw_to_quaternion
+from usv_formation_msgs_py.frames import NS_PER_S, quaternion_to_yaw, time_to_ns, yaw_to_quaternion
 
 from . import topics
 

@@ -42,7 +42,7 @@ from rclpy.node import Node
 from usv_formation_msgs_py import conversions, qos, services, topics, validation
 from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params
 
-from .frames import time_to_ns
+from usv_formation_msgs_py.frames import time_to_ns
 from .plant_config import PlantNodeConfig
 
 NODE_KIND = "plant"

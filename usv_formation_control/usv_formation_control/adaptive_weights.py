@@ -1,0 +1,28 @@
+"""Adaptive stage weight of eq. 20: q(e) = 1 / (1 + exp(-|1/e|)).
+
+Per notes §2 the weight has one entry per state error (x, y, 100 psi, u, v, r), lies in
+[0.5, 1] (0.5 for large errors, 1 at zero error) and is continued by its limit 1 at
+e = 0, where the printed expression is singular.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+HEADING_SCALE = 100.0
+"""The factor on the heading error in the printed Q matrix (section 3.1, step 5)."""
+
+
+def adaptive_weight(error: np.ndarray) -> np.ndarray:
+    """Element-wise q(e) of eq. 20 with q(0) = 1."""
+    e = np.abs(np.asarray(error, dtype=float))
+    with np.errstate(divide="ignore", over="ignore"):
+        inv = np.where(e > 0.0, 1.0 / np.where(e > 0.0, e, 1.0), np.inf)
+    return 1.0 / (1.0 + np.exp(-inv))
+
+
+def adaptive_state_weights(state_error: np.ndarray) -> np.ndarray:
+    """Diagonal of Q for the 6-state error [x, y, psi, u, v, r] (psi error wrapped, scaled by 100)."""
+    scaled = np.asarray(state_error, dtype=float).copy()
+    scaled[2] *= HEADING_SCALE
+    return adaptive_weight(scaled)

@@ -1,0 +1,73 @@
+"""Nonlinear disturbance observer (eq. 35-38) and its compensation (eq. 39, notes §1).
+
+The observer estimates d = w / m per axis (acceleration units):
+
+    d^ = z + L nu,    z' = -L d^ - L M^-1 (-C(nu) nu - D nu + tau)          (eq. 36)
+
+so that d^' = L (nu' - g(nu, tau) - d^) with g the model acceleration: d^ is a
+first-order low-pass (bandwidth L, per axis) of the acceleration residual. It is
+updated once per control period from the measured body velocities. Over one period
+the residual is taken constant (velocity change minus the trapezoidal model
+acceleration), and the low-pass is integrated exactly, so a constant disturbance is
+approached as exp(-L t), the rate the bandwidth predicts, with no discretisation
+bias. Compensation (notes §1): the force that cancels d^ is -m d^, applied to the
+actuated axes, tau_u -= m11 d^_u and tau_r -= m33 d^_r.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from usv_plant_sim.vessel_model import VesselParams, body_acceleration
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    bandwidth: tuple[float, float, float] = (6.0, 2.0, 6.0)
+    """L = diag(L_u, L_v, L_r) [1/s] (section 5.1)."""
+    period: float = 0.2
+    """Update period h [s]."""
+
+    def __post_init__(self) -> None:
+        if len(self.bandwidth) != 3 or any(not (b > 0) for b in self.bandwidth):
+            raise ValueError("observer bandwidth must be three positive numbers")
+
+
+class DisturbanceObserver:
+    """``step(nu, tau_applied_over_last_period) -> d^`` (eq. 36-38)."""
+
+    def __init__(self, params: VesselParams, config: ObserverConfig) -> None:
+        self.params = params
+        self.config = config
+        self._decay = np.exp(-np.asarray(config.bandwidth) * config.period)
+        self.estimate = np.zeros(3)
+        self._nu_prev: np.ndarray | None = None
+
+    @property
+    def z(self) -> np.ndarray:
+        """The constructive variable z = d^ - L nu of eq. 36 (for reporting)."""
+        nu = self._nu_prev if self._nu_prev is not None else np.zeros(3)
+        return self.estimate - np.asarray(self.config.bandwidth) * nu
+
+    def reset(self) -> None:
+        self.estimate = np.zeros(3)
+        self._nu_prev = None
+
+    def step(self, nu: np.ndarray, tau_prev: np.ndarray) -> np.ndarray:
+        """Update with the body velocity nu(k) and the thrust applied over [t_{k-1}, t_k)."""
+        nu = np.asarray(nu, dtype=float)
+        if self._nu_prev is not None:
+            h = self.config.period
+            g_avg = 0.5 * (body_acceleration(self.params, self._nu_prev, tau_prev)
+                           + body_acceleration(self.params, nu, tau_prev))
+            residual = (nu - self._nu_prev) / h - g_avg
+            self.estimate = self._decay * self.estimate + (1.0 - self._decay) * residual
+        self._nu_prev = nu.copy()
+        return self.estimate.copy()
+
+    def compensation(self) -> np.ndarray:
+        """[tau_u, tau_r] correction -m d^ on the actuated axes [N, N m] (notes §1)."""
+        p = self.params
+        return np.array([-p.m11 * self.estimate[0], -p.m33 * self.estimate[2]])

@@ -1,0 +1,336 @@
+"""Dual MPC of one vessel with its virtual USV (section 3.1, eq. 7-22, 33, 36-39).
+
+Per control step k (``DualMPC.step``):
+
+1. Controller 1 (kinematic, eq. 7): the virtual USV, state [x, y, psi, v] and input
+   [u, r], tracks the vessel's desired state with a condensed MPC linearised at the
+   desired point (eq. 10) with Q = I4, R = I2 (section 5.2) and bounded u, r and
+   increments (notes §7). Its new input is applied and the virtual state integrated
+   over one period.
+2. Judgment #1 (eq. 33): while in transition the real vessel tracks the virtual
+   USV's pose; it switches to the desired state once the virtual has converged
+   (||X~_v|| < delta) *and* the real vessel is close to its virtual (notes, pitfalls:
+   otherwise the switch re-creates the initial error). The switch is latched.
+3. Controller 2 (dynamic, eq. 3): condensed MPC linearised at the tracked reference,
+   adaptive Q (eq. 20) and R on the thrust increments, terminal weight of eq. 47.
+4. Disturbance observer (eq. 36-38) and compensation (eq. 39, notes §1): the applied
+   thrust is U_mpc - m d^ on the actuated axes, clipped to *both* the thrust and the
+   increment limits of the applied command (notes, pitfalls); the MPC's own input
+   memory is back-calculated from what was applied, so its increment constraints stay
+   meaningful.
+
+Deviation from the printed eq. 33 (documented choice, ``virtual_velocity``): in the
+transition the velocity part of the tracked state can be the virtual USV's own
+(u_v, v_v, r_v) rather than the desired (u_d, v_d, r_d); the former keeps the tracked
+state one consistent motion. Both are selectable.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from usv_plant_sim.plant import ThrustLimits
+from usv_plant_sim.vessel_model import (
+    NU, NX, NX_VIRTUAL, VesselParams, inverse_dynamics, jacobians, virtual_dynamics,
+    virtual_jacobians, wrap_angle)
+
+from .adaptive_weights import adaptive_state_weights
+from .condensed_mpc import CondensedMPC, HorizonConfig, InputBounds, TerminalWeightTracker, augment, discretize
+from .disturbance_observer import DisturbanceObserver, ObserverConfig
+from .qp import QPSolution, make_solver
+from .reference import ReferencePoint
+
+
+class ControllerConfigError(ValueError):
+    """A controller setting is out of its valid range (the message names it)."""
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ControllerConfigError(f"{name} must be a finite positive number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class VirtualUSVConfig:
+    """Controller 1 (eq. 7) weights and the virtual USV's limits (notes §7)."""
+
+    q: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    """Stage weight on [x, y, psi, v] errors (section 5.2: Q = I4)."""
+    r: tuple[float, float] = (1.0, 1.0)
+    """Increment weight on [u, r] (section 5.2: R = I2)."""
+    kappa: float = 8.0
+    """Terminal weight scale of eq. 47 (Case I and III: 8, Case II: 1.5)."""
+    u_min: float = 0.0
+    """Lowest virtual surge [m/s]."""
+    u_max: float = 2.6
+    """Highest virtual surge [m/s]; above the desired speed so the virtual can catch up."""
+    r_max: float = 0.3
+    """Largest virtual yaw rate magnitude [rad/s]."""
+    du_max: float = 0.1
+    """Largest virtual surge change per step [m/s] (0.5 m/s^2 at h = 0.2 s: 13 N on this hull)."""
+    dr_max: float = 0.05
+    """Largest virtual yaw-rate change per step [rad/s]. Smaller values make the kinematic
+    MPC overshoot and oscillate: it cannot stop a turn within its 4 s horizon."""
+    yaw_margin: float = 1.0
+    """Fraction of the yaw-moment limit a steady turn of the virtual USV may need at its
+    current speed (0 disables the speed-dependent yaw-rate limit) [-]."""
+
+    def __post_init__(self) -> None:
+        for name in ("kappa", "u_max", "r_max", "du_max", "dr_max"):
+            _positive(f"virtual.{name}", getattr(self, name))
+        if not self.u_min < self.u_max:
+            raise ControllerConfigError("virtual.u_min must be below virtual.u_max")
+
+
+@dataclass(frozen=True)
+class DynamicMPCConfig:
+    """Controller 2 (eq. 3) weights."""
+
+    q: tuple[float, float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    """Stage weight on [x, y, psi, u, v, r] errors; scaled element-wise by eq. 20 when adaptive."""
+    r: tuple[float, float] = (0.1, 0.1)
+    """Increment weight on [tau_u, tau_r] [1/N^2, 1/(N m)^2]. The paper's R = I2 makes a
+    1 N change cost as much as 1 m^2 of error; measured too gentle in Case II."""
+    kappa: float = 1.5
+    """Terminal weight scale of eq. 47 (section 5.2: 1.5)."""
+    adaptive_weights: bool = True
+    """Eq. 20 on (section 5.2: "Q and R using adaptive methods")."""
+
+
+@dataclass(frozen=True)
+class SwitchConfig:
+    """Judgment #1 (eq. 33)."""
+
+    delta: float = 0.5
+    """Threshold on the virtual USV's tracking-error norm ||[x, y, psi, v] error|| [mixed units]."""
+    delta_real: float = 0.5
+    """Threshold on the real vessel's distance to its virtual USV [m] (notes, pitfalls)."""
+
+
+@dataclass(frozen=True)
+class DualMPCConfig:
+    horizon: HorizonConfig = field(default_factory=HorizonConfig)
+    virtual: VirtualUSVConfig = field(default_factory=VirtualUSVConfig)
+    dynamic: DynamicMPCConfig = field(default_factory=DynamicMPCConfig)
+    switch: SwitchConfig = field(default_factory=SwitchConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    use_virtual_usv: bool = True
+    """False: plain MPC on the desired trajectory (eq. 33 never uses the virtual USV)."""
+    use_observer: bool = True
+    """Eq. 36-39 on."""
+    virtual_velocity: str = "virtual"
+    """Velocity part of the tracked state in transition: 'virtual' or 'desired' (printed eq. 33)."""
+    qp_solver: str = "daqp"
+    """'daqp', 'osqp' or 'ipm'."""
+    limits: ThrustLimits = field(default_factory=ThrustLimits)
+    du_max: tuple[float, float] = (20.0, 20.0)
+    """Largest thrust change per step [N, N m] (section 5.1: +-20)."""
+
+    def __post_init__(self) -> None:
+        if self.virtual_velocity not in ("virtual", "desired"):
+            raise ControllerConfigError("virtual_velocity must be 'virtual' or 'desired'")
+        for i, v in enumerate(self.du_max):
+            _positive(f"du_max[{i}]", v)
+
+
+@dataclass
+class ControlOutput:
+    """One step's command and telemetry."""
+
+    tau: np.ndarray
+    """Applied thrust [tau_u N, tau_r N m], within all limits."""
+    mode: int
+    """Eq. 33: 0 tracking the virtual USV, 1 tracking the desired state."""
+    virtual_state: np.ndarray
+    """Virtual USV [x, y, psi, v] at t_k (before this step's propagation)."""
+    virtual_input: np.ndarray
+    """Virtual USV [u, r] applied over [t_k, t_k+1)."""
+    tracked: np.ndarray
+    """The 6-state controller 2 tracked at t_k."""
+    d_hat: np.ndarray
+    """Observer estimate of w / m at t_k."""
+    solve_ms: float
+    iterations: int
+    solver_ok: bool
+    status: str = "solved"
+
+
+class _MPCStage:
+    """One condensed MPC with its QP backend and the shifted-plan memory."""
+
+    def __init__(self, nx: int, horizon: HorizonConfig, solver: str) -> None:
+        self.mpc = CondensedMPC(nx, NU, horizon)
+        self.solver = make_solver(solver)
+        self.plan: np.ndarray | None = None
+        self.terminal = TerminalWeightTracker()
+
+    def solve(self, a: np.ndarray, b: np.ndarray, xi: np.ndarray, q: np.ndarray, r: np.ndarray, kappa: float,
+              u_prev: np.ndarray, bounds: InputBounds, heading: float) -> tuple[np.ndarray, QPSolution]:
+        h = self.mpc.horizon.period
+        at, bt = augment(*discretize(a, b, h))
+        p_terminal = self.terminal.update(at, bt, q, r, kappa, heading)
+        qp = self.mpc.build(at, bt, xi, q, r, p_terminal, u_prev, bounds)
+        sol = self.solver.solve(qp)
+        if sol.ok and np.all(np.isfinite(sol.z)):
+            self.plan = sol.z.copy()
+            return sol.z[:NU].copy(), sol
+        # Shifted previous plan (clipped to this step's bounds), else hold.
+        if self.plan is not None:
+            du = self.plan[NU:2 * NU].copy()
+            self.plan = np.concatenate([self.plan[NU:], np.zeros(NU)])
+        else:
+            du = np.zeros(NU)
+        return np.clip(du, bounds.du_min, bounds.du_max), sol
+
+
+class DualMPC:
+    """Controller of one vessel: ``step(state, reference) -> ControlOutput``.
+
+    ``state`` is the measured [x, y, psi, u, v, r]; ``reference`` the desired state and
+    thrust at the same t_k (eq. 4 for the leader, eq. 5/32 for followers).
+    """
+
+    def __init__(self, params: VesselParams, config: DualMPCConfig, state0: np.ndarray) -> None:
+        self.params = params
+        self.config = config
+        self.h = config.horizon.period
+        state0 = np.asarray(state0, dtype=float)
+        # Virtual USV starts on the real vessel (section 3.1, step 1).
+        self.virtual = state0[[0, 1, 2, 4]].copy()
+        self.virtual_input = state0[[3, 5]].copy()
+        self._virtual_input_prev = self.virtual_input.copy()
+        self.mode = 0 if config.use_virtual_usv else 1
+        self.controller1 = _MPCStage(NX_VIRTUAL, config.horizon, config.qp_solver)
+        self.controller2 = _MPCStage(NX, config.horizon, config.qp_solver)
+        self.observer = DisturbanceObserver(params, config.observer)
+        self.u_mpc = np.zeros(NU)
+        self.tau_applied = np.zeros(NU)
+        self.k = 0
+        self.failures = 0
+
+    # -- controller 1 ------------------------------------------------------------------
+    def followable_yaw_rate(self, u: float) -> float:
+        """Largest |r| [rad/s] of a steady turn at surge u [m/s] whose yaw moment stays
+        within ``yaw_margin`` of the thrust limit.
+
+        In a steady turn the sway settles at v = -(m11/d22) u r, so the yaw equation of
+        eq. 3 needs tau_r = r (d33 + (m11 - m22) m11 u^2 / d22): the Munk moment grows
+        with u^2, and a virtual USV that turns faster than this cannot be followed
+        (notes, pitfalls). Bounded by ``r_max``.
+        """
+        v, p = self.config.virtual, self.params
+        if v.yaw_margin <= 0:
+            return v.r_max
+        need = abs(p.d33 + (p.m11 - p.m22) * p.m11 * u * u / p.d22)
+        tau_r = min(abs(self.config.limits.tau_r_max), abs(self.config.limits.tau_r_min))
+        return min(v.r_max, v.yaw_margin * tau_r / max(need, 1e-9))
+
+    def _virtual_bounds(self) -> InputBounds:
+        v = self.config.virtual
+        r_lim = max(self.followable_yaw_rate(float(self.virtual_input[0])), abs(float(self.virtual_input[1])))
+        return InputBounds(np.array([v.u_min, -r_lim]), np.array([v.u_max, r_lim]),
+                           np.array([-v.du_max, -v.dr_max]), np.array([v.du_max, v.dr_max]))
+
+    def _step_virtual(self, ref: ReferencePoint) -> QPSolution:
+        v = self.config.virtual
+        xd, ud = ref.virtual_state, ref.virtual_input
+        err = self.virtual - xd
+        err[2] = wrap_angle(err[2])
+        a, b = virtual_jacobians(self.params, xd, ud)
+        xi = np.concatenate([err, self.virtual_input - ud])
+        bounds = self._virtual_bounds()
+        du, sol = self.controller1.solve(a, b, xi, np.asarray(v.q), np.diag(v.r), v.kappa, self.virtual_input, bounds,
+                                         float(xd[2]))
+        self._virtual_input_prev = self.virtual_input.copy()
+        self.virtual_input = np.clip(self.virtual_input + du, bounds.u_min, bounds.u_max)
+        return sol
+
+    def _propagate_virtual(self) -> None:
+        """RK4 of eq. 7 over one period with the input held."""
+        p, x, inp, h = self.params, self.virtual, self.virtual_input, self.h
+        n = 4
+        dt = h / n
+        for _ in range(n):
+            k1 = virtual_dynamics(p, x, inp)
+            k2 = virtual_dynamics(p, x + 0.5 * dt * k1, inp)
+            k3 = virtual_dynamics(p, x + 0.5 * dt * k2, inp)
+            k4 = virtual_dynamics(p, x + dt * k3, inp)
+            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.virtual = x
+
+    def virtual_error_norm(self, ref: ReferencePoint) -> float:
+        err = self.virtual - ref.virtual_state
+        err[2] = wrap_angle(err[2])
+        return float(np.linalg.norm(err))
+
+    def _virtual_target(self, ref: ReferencePoint) -> tuple[np.ndarray, np.ndarray]:
+        """Tracked state and reference thrust while following the virtual USV (eq. 33, first branch)."""
+        xv, (uv, rv) = self.virtual, self.virtual_input
+        if self.config.virtual_velocity == "desired":
+            target = np.array([xv[0], xv[1], xv[2], ref.state[3], ref.state[4], ref.state[5]])
+            return target, ref.thrust
+        target = np.array([xv[0], xv[1], xv[2], uv, xv[3], rv])
+        nu_dot = np.array([(uv - self._virtual_input_prev[0]) / self.h,
+                           virtual_dynamics(self.params, xv, self.virtual_input)[3],
+                           (rv - self._virtual_input_prev[1]) / self.h])
+        return target, inverse_dynamics(self.params, target[3:], nu_dot)
+
+    # -- one step -----------------------------------------------------------------------
+    def step(self, state: np.ndarray, ref: ReferencePoint) -> ControlOutput:
+        cfg = self.config
+        t0 = time.perf_counter()
+        state = np.asarray(state, dtype=float)
+        d_hat = self.observer.step(state[3:], self.tau_applied) if cfg.use_observer else np.zeros(3)
+        virtual_now = self.virtual.copy()
+
+        sol1 = self._step_virtual(ref)
+        virtual_input_now = self.virtual_input.copy()
+        # Judgment #1 (eq. 33), latched.
+        if self.mode == 0:
+            close = np.hypot(*(state[:2] - virtual_now[:2])) < cfg.switch.delta_real
+            if self.virtual_error_norm(ref) < cfg.switch.delta and close:
+                self.mode = 1
+        if self.mode == 0:
+            self.virtual = virtual_now  # target at t_k uses the virtual's pose at t_k
+            target, thrust_ref = self._virtual_target(ref)
+        else:
+            target, thrust_ref = ref.state, ref.thrust
+        self._propagate_virtual_from(virtual_now)
+
+        # Controller 2 (eq. 3), linearised at the tracked point (eq. 10).
+        err = state - target
+        err[2] = wrap_angle(err[2])
+        q = np.asarray(cfg.dynamic.q)
+        if cfg.dynamic.adaptive_weights:
+            q = q * adaptive_state_weights(err)
+        a, b = jacobians(self.params, target)
+        comp = self.observer.compensation() if cfg.use_observer else np.zeros(NU)
+        du_max = np.asarray(cfg.du_max)
+        lim = cfg.limits
+        bounds = InputBounds(lim.lower - comp, lim.upper - comp, -du_max, du_max)
+        xi = np.concatenate([err, self.u_mpc - thrust_ref])
+        du, sol2 = self.controller2.solve(a, b, xi, q, np.diag(cfg.dynamic.r), cfg.dynamic.kappa, self.u_mpc, bounds,
+                                         float(target[2]))
+        # Applied command: compensation included, within thrust and increment limits.
+        lo = np.maximum(lim.lower, self.tau_applied - du_max)
+        hi = np.minimum(lim.upper, self.tau_applied + du_max)
+        tau = np.clip(self.u_mpc + du + comp, lo, hi)
+        self.u_mpc = tau - comp
+        self.tau_applied = tau
+        ok = sol1.ok and sol2.ok
+        self.failures += 0 if ok else 1
+        self.k += 1
+        return ControlOutput(
+            tau=tau.copy(), mode=self.mode, virtual_state=virtual_now, virtual_input=virtual_input_now,
+            tracked=np.asarray(target, dtype=float).copy(), d_hat=d_hat,
+            solve_ms=(sol1.solve_time_s + sol2.solve_time_s) * 1e3,
+            iterations=sol1.iterations + sol2.iterations, solver_ok=ok,
+            status="solved" if ok else f"{sol1.status}/{sol2.status}")
+
+    def _propagate_virtual_from(self, start: np.ndarray) -> None:
+        self.virtual = start
+        self._propagate_virtual()

@@ -1,0 +1,46 @@
+"""A formation follower: its desired state from the leader's frame, then dual MPC.
+
+The follower's desired point is Y_j^d = Y_f + R(psi_f) L_j (eq. 5 with the leader,
+eq. 32 with the virtual leader during the transition), with velocity, heading and
+reference thrust from eq. 4 applied to that point's time derivatives. Collision
+avoidance (section 3.6) may replace the reference while a neighbour is too close.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from usv_plant_sim.vessel_model import VesselParams
+
+from .collision_avoidance import CollisionAvoidanceConfig, avoid
+from .dual_mpc import ControlOutput, DualMPC, DualMPCConfig
+from .reference import ReferencePoint, follower_reference
+
+
+@dataclass
+class FollowerOutput:
+    control: ControlOutput
+    reference: ReferencePoint
+    """The formation reference of this step (before collision avoidance)."""
+    avoiding: bool
+
+
+class FollowerController:
+    """``step(state, frame, neighbours) -> FollowerOutput`` once per control period."""
+
+    def __init__(self, params: VesselParams, config: DualMPCConfig, offset: tuple[float, float],
+                 avoidance: CollisionAvoidanceConfig, state0: np.ndarray) -> None:
+        self.params = params
+        self.offset = np.asarray(offset, dtype=float)
+        self.avoidance = avoidance
+        self.mpc = DualMPC(params, config, state0)
+        self._psi_prev: float | None = float(state0[2])
+
+    def step(self, state: np.ndarray, frame: np.ndarray, neighbours: list[np.ndarray]) -> FollowerOutput:
+        ref = follower_reference(self.params, frame, self.offset, self._psi_prev)
+        self._psi_prev = float(ref.state[2])
+        tracked, avoiding = avoid(self.avoidance, state, ref, neighbours)
+        control = self.mpc.step(state, tracked)
+        return FollowerOutput(control, ref, avoiding)

@@ -1,0 +1,182 @@
+"""Reference generation (eq. 4) from planar curves and formation frames.
+
+A desired path is a planar curve p(t) = (x_d(t), y_d(t)) with analytic derivatives.
+Eq. 4 turns it into the reference state and input of a vessel::
+
+    psi_d = atan2(y_d', x_d')          (unwrapped along time, notes §9)
+    u_d   = |p'|,   v_d = 0,   r_d = (x' y'' - y' x'') / |p'|^2
+
+and the reference thrust U_d = [tau_ud, tau_rd] follows from the inverse dynamics of
+eq. 3 with v_d = 0 (surge and yaw equations), using u_d' = p'.p''/|p'| and r_d'
+(which needs the third derivative; it is zero where a curve does not provide one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from usv_plant_sim.vessel_model import VesselParams, inverse_dynamics, rotation, wrap_angle
+
+_SKEW = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+class Curve(Protocol):
+    """A planar curve with analytic derivatives: ``derivatives(t)`` returns
+    (p, p', p'', p''') as 2-vectors [m, m/s, m/s^2, m/s^3]."""
+
+    def derivatives(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class SinusoidCurve:
+    """Case I: x = x0 + vx t, y = y0 + A sin(omega t)."""
+
+    vx: float = 1.0
+    amplitude: float = 20.0
+    omega: float = 0.05
+    x0: float = 0.0
+    y0: float = 0.0
+
+    def derivatives(self, t: float):
+        a, w = self.amplitude, self.omega
+        s, c = math.sin(w * t), math.cos(w * t)
+        return (np.array([self.x0 + self.vx * t, self.y0 + a * s]),
+                np.array([self.vx, a * w * c]),
+                np.array([0.0, -a * w * w * s]),
+                np.array([0.0, -a * w ** 3 * c]))
+
+
+@dataclass(frozen=True)
+class CircleCurve:
+    """Case II: x = cx + R sin(omega t), y = cy - R cos(omega t) (starts at (cx, cy - R))."""
+
+    radius: float = 40.0
+    omega: float = 0.05
+    cx: float = 0.0
+    cy: float = 40.0
+
+    def derivatives(self, t: float):
+        r, w = self.radius, self.omega
+        s, c = math.sin(w * t), math.cos(w * t)
+        return (np.array([self.cx + r * s, self.cy - r * c]),
+                np.array([r * w * c, r * w * s]),
+                np.array([-r * w * w * s, r * w * w * c]),
+                np.array([-r * w ** 3 * c, -r * w ** 3 * s]))
+
+
+@dataclass(frozen=True)
+class LineCurve:
+    """Case III: x = x0 + vx t, y = y0 + vy t."""
+
+    vx: float = 1.5
+    vy: float = 1.5
+    x0: float = 0.0
+    y0: float = 0.0
+
+    def derivatives(self, t: float):
+        z = np.zeros(2)
+        return np.array([self.x0 + self.vx * t, self.y0 + self.vy * t]), np.array([self.vx, self.vy]), z, z.copy()
+
+
+@dataclass(frozen=True)
+class ReferencePoint:
+    """Reference state X_d = [x, y, psi, u, v, r] and input U_d = [tau_u, tau_r] (eq. 4, 9)."""
+
+    state: np.ndarray
+    thrust: np.ndarray
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.state[:2]
+
+    @property
+    def virtual_state(self) -> np.ndarray:
+        """[x, y, psi, v] of the virtual USV's reference (eq. 7)."""
+        return self.state[[0, 1, 2, 4]]
+
+    @property
+    def virtual_input(self) -> np.ndarray:
+        """[u, r] of the virtual USV's reference."""
+        return self.state[[3, 5]]
+
+
+def reference_from_derivatives(params: VesselParams, p: np.ndarray, dp: np.ndarray, ddp: np.ndarray,
+                               dddp: np.ndarray | None = None, previous_psi: float | None = None,
+                               min_speed: float = 1e-6) -> ReferencePoint:
+    """Eq. 4 plus the inverse dynamics for a point with derivatives up to ``dddp``.
+
+    ``previous_psi`` unwraps the heading: the returned psi_d is the atan2 value shifted
+    by a multiple of 2 pi to lie within pi of it. Below ``min_speed`` [m/s] the heading
+    is held at ``previous_psi`` (or 0) and r_d = 0, since atan2 is undefined at rest.
+    """
+    speed2 = float(dp @ dp)
+    speed = math.sqrt(speed2)
+    if speed < min_speed:
+        psi = previous_psi if previous_psi is not None else 0.0
+        return ReferencePoint(np.array([p[0], p[1], psi, 0.0, 0.0, 0.0]),
+                              inverse_dynamics(params, np.zeros(3), np.zeros(3)))
+    psi = math.atan2(dp[1], dp[0])
+    if previous_psi is not None:
+        psi = previous_psi + wrap_angle(psi - previous_psi)
+    r = (dp[0] * ddp[1] - dp[1] * ddp[0]) / speed2
+    u_dot = float(dp @ ddp) / speed
+    r_dot = 0.0 if dddp is None else curve_yaw_acceleration(dp, ddp, dddp)
+    nu = np.array([speed, 0.0, r])
+    thrust = inverse_dynamics(params, nu, np.array([u_dot, 0.0, r_dot]))
+    return ReferencePoint(np.array([p[0], p[1], psi, speed, 0.0, r]), thrust)
+
+
+def curve_yaw_acceleration(dp: np.ndarray, ddp: np.ndarray, dddp: np.ndarray) -> float:
+    """r_d' [rad/s^2]: time derivative of r_d = (x'y'' - y'x'') / |p'|^2."""
+    speed2 = float(dp @ dp)
+    if speed2 <= 0.0:
+        return 0.0
+    cross = dp[0] * ddp[1] - dp[1] * ddp[0]
+    cross_dot = dp[0] * dddp[1] - dp[1] * dddp[0]
+    return (cross_dot * speed2 - cross * 2.0 * float(dp @ ddp)) / (speed2 * speed2)
+
+
+def curve_reference(params: VesselParams, curve: Curve, t: float,
+                    previous_psi: float | None = None) -> ReferencePoint:
+    """Reference of a vessel following ``curve`` at time t [s] (eq. 4)."""
+    p, dp, ddp, dddp = curve.derivatives(t)
+    return reference_from_derivatives(params, p, dp, ddp, dddp, previous_psi)
+
+
+# --- Formation frames (eq. 5, 32) ------------------------------------------------------
+# A formation frame is the 9-vector F = [x, y, psi, x', y', psi', x'', y'', psi''] of the
+# point and heading that followers attach their offsets to (the leader, or the virtual
+# leader with the smoothed heading), with its first and second time derivatives.
+FRAME_SIZE = 9
+
+
+def offset_point(frame: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Y = Y_f + R(psi_f) L (eq. 5 / 32) and its first two time derivatives."""
+    psi, dpsi, ddpsi = frame[2], frame[5], frame[8]
+    rl = rotation(psi) @ offset
+    srl = _SKEW @ rl
+    p = frame[0:2] + rl
+    dp = frame[3:5] + dpsi * srl
+    ddp = frame[6:8] + ddpsi * srl - dpsi * dpsi * rl
+    return p, dp, ddp
+
+
+def follower_reference(params: VesselParams, frame: np.ndarray, offset: np.ndarray,
+                       previous_psi: float | None = None) -> ReferencePoint:
+    """Reference state and thrust of a follower with offset L_j in ``frame`` (eq. 4, 5)."""
+    p, dp, ddp = offset_point(frame, offset)
+    return reference_from_derivatives(params, p, dp, ddp, None, previous_psi)
+
+
+def vessel_frame(state: np.ndarray, body_acc: np.ndarray) -> np.ndarray:
+    """Formation frame of a vessel with state [x, y, psi, u, v, r] and body
+    accelerations [u', v', r'] (used after the eq. 34 switch: the actual leader)."""
+    psi, u, v, r = state[2], state[3], state[4], state[5]
+    rot = rotation(psi)
+    vel = rot @ np.array([u, v])
+    acc = rot @ np.array([body_acc[0] - v * r, body_acc[1] + u * r])
+    return np.array([state[0], state[1], psi, vel[0], vel[1], r, acc[0], acc[1], body_acc[2]])
