@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -33,7 +33,9 @@ class Curve(Protocol):
 
 @dataclass(frozen=True)
 class SinusoidCurve:
-    """Case I: x = x0 + vx t, y = y0 + A sin(omega t)."""
+    """Case I: x = x0 + vx t, y = y0 + A sin(omega t) [m, m/s, m, rad/s]."""
+
+    KIND: ClassVar[str] = "sinusoid"
 
     vx: float = 1.0
     amplitude: float = 20.0
@@ -52,7 +54,9 @@ class SinusoidCurve:
 
 @dataclass(frozen=True)
 class CircleCurve:
-    """Case II: x = cx + R sin(omega t), y = cy - R cos(omega t) (starts at (cx, cy - R))."""
+    """Case II: x = cx + R sin(omega t), y = cy - R cos(omega t), starting at (cx, cy - R)."""
+
+    KIND: ClassVar[str] = "circle"
 
     radius: float = 40.0
     omega: float = 0.05
@@ -70,7 +74,9 @@ class CircleCurve:
 
 @dataclass(frozen=True)
 class LineCurve:
-    """Case III: x = x0 + vx t, y = y0 + vy t."""
+    """Case III: x = x0 + vx t, y = y0 + vy t [m, m/s]."""
+
+    KIND: ClassVar[str] = "line"
 
     vx: float = 1.5
     vy: float = 1.5

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -19,6 +20,8 @@ import numpy as np
 @dataclass(frozen=True)
 class SinusoidalDisturbance:
     """w_i(t) = amplitude_i * sin(omega t + phase) + offset_i per axis (u, v, r)."""
+
+    KIND: ClassVar[str] = "sinusoidal"
 
     amplitude: tuple[float, float, float] = (10.0, 1.0, 5.0)
     """Per-axis amplitudes [N, N, N m]."""
@@ -37,6 +40,8 @@ class SinusoidalDisturbance:
 @dataclass(frozen=True)
 class ConstantDisturbance:
     """A constant force and moment [N, N, N m] (observer tests, steady currents)."""
+
+    KIND: ClassVar[str] = "constant"
 
     value: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
