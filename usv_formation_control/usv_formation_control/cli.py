@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dirs", nargs="+", help="output directories of sim/run/replay")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_compare)
+    # Commands that need ROS or bags live in their own modules (imported lazily there).
+    from . import cli_replay, cli_run
+    cli_run.register(sub)
+    cli_replay.register(sub)
     return parser
 
 
