@@ -366,6 +366,24 @@ def test_metadata_yaml(bag) -> None:
     assert yaml.safe_load(r.metadata()["rosbag2"]["serialized_metadata"]) == info
 
 
+def test_reads_bag_written_by_rosbags(tmp_path: Path) -> None:
+    """A third-party rosbag2 v9 MCAP writer (its own schema texts, no chunk CRCs)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bag_dir = tmp_path / "rosbags_bag"
+    stream = expected_stream()
+    with Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {t: w.add_connection(t, ty, typestore=JAZZY) for t, ty in TYPES.items()}
+        for topic, k, t in stream:
+            w.write(conns[topic], t, serialize_message(make_message(topic, k)))
+    r = open_bag(bag_dir)
+    assert r.topics() == dict(sorted(TYPES.items())) and not r.truncated
+    got = list(r.messages())
+    assert [(m.topic, m.log_time_ns) for m in got] == [(t, lt) for t, _, lt in stream]
+    for (topic, k, _), m in zip(stream, got):
+        check_values(topic, k, m.message)
+
+
 def test_bare_mcap_and_dir_without_metadata(bag, tmp_path: Path) -> None:
     bag_dir, stream = bag
     r = open_bag(mcap_file(bag_dir))
@@ -460,6 +478,23 @@ def test_bad_chunk_crc(bag, tmp_path: Path) -> None:
     r = open_bag(g)
     assert r.truncated and "crc" in r.damage.lower()
     _check_prefix(r, stream, n)
+
+
+def test_damaged_attachment_is_left_out(bag, tmp_path: Path) -> None:
+    bag_dir, stream = bag
+    data = bytearray(mcap_file(bag_dir).read_bytes())
+    at = data.index(b"duration_s: 200.0")
+    data[at] ^= 0x01
+    f = tmp_path / "att.mcap"
+    f.write_bytes(bytes(data))
+    for g in (f, tmp_path / "att_unfinished.mcap"):
+        if g != f:
+            g.write_bytes(bytes(data[:len(data) // 2]))  # scan path: no summary
+        r = open_bag(g)
+        assert r.attachments() == []
+        assert len(r.attachment_errors) == 1 and "CRC" in r.attachment_errors[0]
+    r = open_bag(f)
+    assert sum(1 for _ in r.messages()) == len(stream) and not r.truncated
 
 
 @pytest.mark.parametrize("content", [b"", b"hello world, not a bag\n" * 20, bytes(range(256)) * 4,

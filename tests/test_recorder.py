@@ -234,6 +234,46 @@ def test_discovers_prefixed_topics_and_stamp_log_time(graph: Graph, tmp_path: Pa
         assert m.log_time_ns == 7 * 1_000_000_000 + 1000 * int(m.message.wrench.force.x)
 
 
+def pause(graph: Graph, seconds: float) -> None:
+    t_end = time.monotonic() + seconds
+    graph.wait_for(lambda: time.monotonic() > t_end, seconds + 1, "a pause")
+
+
+def test_sim_time_log_time(graph: Graph, tmp_path: Path) -> None:
+    """use_sim_time: log_time is the /clock time at reception (receive_sim)."""
+    from rosgraph_msgs.msg import Clock
+
+    bag = tmp_path / "sim"
+    rec = graph.start_recorder("rec", f"bag_dir:={bag}", "use_sim_time:=true",
+                               "topics:=['/usv1/odom:nav_msgs/msg/Odometry', "
+                               "'/clock:rosgraph_msgs/msg/Clock']")
+    clock = graph.node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+    pub = graph.node.create_publisher(Odometry, "/usv1/odom", RELIABLE_DEEP)
+    graph.wait_for(lambda: (pub.get_subscription_count() >= 1
+                            and clock.get_subscription_count() >= 2) or rec.poll() is not None,
+                   30, "the recorder's subscriptions (its own /clock one included)")
+    assert rec.poll() is None, graph.log("rec")
+    warm = Clock()
+    warm.clock.sec = 41
+    for _ in range(5):  # the first samples can precede the reader-side match
+        clock.publish(warm)
+        pause(graph, 0.1)
+    n = 10
+    for k in range(n):
+        c = Clock()
+        c.clock.sec = 42 + k
+        clock.publish(c)
+        pause(graph, 0.1)  # the recorder's clock follows before the message arrives
+        pub.publish(odom(k))
+        pause(graph, 0.1)  # ... and the message is taken before the next tick
+    assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+    assert stop(rec) == 0, graph.log("rec")
+    r = open_bag(bag)
+    got = [m for m in r.messages() if m.topic == "/usv1/odom"]
+    assert [m.log_time_ns for m in got] == [(42 + k) * 1_000_000_000 for k in range(n)]
+    assert 1 <= r.topic_info()["/clock"].message_count <= n + 5
+
+
 def test_bad_parameters_exit_2(graph: Graph, tmp_path: Path) -> None:
     rec = graph.start_recorder("rec", f"bag_dir:={tmp_path / 'b'}", "topics:=['no_type']")
     assert rec.wait(timeout=30) == 2

@@ -128,8 +128,7 @@ class _McapFile:
     counts: dict[int, int] = field(default_factory=dict)
     start_ns: int | None = None
     end_ns: int | None = None
-    attachments: list[Attachment] = field(default_factory=list)
-    attachment_indexes: list[AttachmentIndex] = field(default_factory=list)
+    attachment_spans: list[tuple[int, int]] = field(default_factory=list)  # (offset, length)
     metadata: list[Metadata] = field(default_factory=list)
     metadata_indexes: list[MetadataIndex] = field(default_factory=list)
     from_summary: bool = False
@@ -222,7 +221,7 @@ def _read_summary(mf: _McapFile, fd: int, file_idx: int) -> bool:
             elif isinstance(rec, ChunkIndex):
                 chunk_indexes.append(rec)
             elif isinstance(rec, AttachmentIndex):
-                mf.attachment_indexes.append(rec)
+                mf.attachment_spans.append((rec.offset, rec.length))
             elif isinstance(rec, MetadataIndex):
                 mf.metadata_indexes.append(rec)
             elif isinstance(rec, Footer):
@@ -230,7 +229,7 @@ def _read_summary(mf: _McapFile, fd: int, file_idx: int) -> bool:
     except Exception:  # noqa: BLE001 (unreadable summary: scan the data section instead)
         mf.schemas.clear()
         mf.channels.clear()
-        mf.attachment_indexes.clear()
+        mf.attachment_spans.clear()
         mf.metadata_indexes.clear()
         return False
     if (stats is None or (stats.message_count > 0 and not chunk_indexes)
@@ -240,7 +239,7 @@ def _read_summary(mf: _McapFile, fd: int, file_idx: int) -> bool:
         # channel leaves them in the data section: all of these are read by the scan.
         mf.schemas.clear()
         mf.channels.clear()
-        mf.attachment_indexes.clear()
+        mf.attachment_spans.clear()
         mf.metadata_indexes.clear()
         return False
     for ci in chunk_indexes:
@@ -309,7 +308,7 @@ def _scan(mf: _McapFile, f: io.BufferedReader, file_idx: int,
         elif isinstance(rec, Header):
             mf.header = rec
         elif isinstance(rec, Attachment):
-            mf.attachments.append(rec)
+            mf.attachment_spans.append((pos, end - pos))
         elif isinstance(rec, Metadata):
             mf.metadata.append(rec)
         elif isinstance(rec, (DataEnd, Footer)):
@@ -374,6 +373,7 @@ class BagReader:
                 self._mark_damage(mf, mf.damage.reason, mf.end_ns)
                 break
         self._decoders: dict[tuple[int, int], Callable[[bytes], Any]] = {}
+        self.attachment_errors: list[str] = []
         self._factory = DecoderFactory() if decoder == "mcap_ros2" else _RosbagsDecoderFactory()
 
     # ------------------------------------------------------------------ info
@@ -438,22 +438,27 @@ class BagReader:
         return out
 
     def attachments(self) -> list[BagAttachment]:
-        """Attachments of all files (readable ones), in file order."""
+        """Attachments of all files in file order; one whose CRC does not match is left
+        out and named in ``attachment_errors``."""
         out: list[BagAttachment] = []
+        self.attachment_errors = []
         for mf in self._files:
-            recs: list[Attachment] = list(mf.attachments)
-            if mf.from_summary:
-                with open(mf.path, "rb") as f:
-                    for idx in mf.attachment_indexes:
-                        raw = _pread(f.fileno(), idx.length, idx.offset)
-                        try:
-                            if raw[0] != Opcode.ATTACHMENT:
-                                continue
-                            recs.append(Attachment.read(_stream(raw[9:])))
-                        except Exception:  # noqa: BLE001 (a damaged attachment is skipped)
-                            continue
-            out += [BagAttachment(a.name, a.media_type, bytes(a.data), a.log_time,
-                                  a.create_time) for a in recs]
+            with open(mf.path, "rb") as f:
+                for offset, length in mf.attachment_spans:
+                    raw = _pread(f.fileno(), length, offset)
+                    try:
+                        if len(raw) < length or raw[0] != Opcode.ATTACHMENT:
+                            raise BagError("no attachment record")
+                        a = Attachment.read(_stream(raw[9:]))
+                        (crc,) = struct.unpack_from("<I", raw, len(raw) - 4)
+                        if crc != 0 and zlib.crc32(raw[9:-4]) != crc:
+                            raise BagError("CRC does not match")
+                    except Exception as exc:  # noqa: BLE001 (a damaged attachment is skipped)
+                        self.attachment_errors.append(
+                            f"{mf.path.name}: attachment at byte {offset}: {exc}")
+                        continue
+                    out.append(BagAttachment(a.name, a.media_type, bytes(a.data), a.log_time,
+                                             a.create_time))
         return out
 
     def metadata(self) -> dict[str, dict[str, str]]:
