@@ -8,7 +8,7 @@ PACKAGES := usv_plant_sim usv_formation_msgs_py usv_formation_control
 PKG_FILES := $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 OUT ?= out
 
-.PHONY: setup demo test test-slow bench clean
+.PHONY: setup browser demo test test-slow bench clean
 
 setup: $(STAMP)
 
@@ -22,7 +22,19 @@ $(STAMP): requirements.txt $(PKG_FILES)
 demo: setup
 	$(VENV)/bin/usv-formation sim scenarios/case1_sinusoid.yaml --out $(OUT)/case1_sim
 
-test: setup
+# Headless chromium for tests/test_report_browser.py (report.html in a real browser).
+# Idempotent: nothing happens when /usr/bin/chromium exists; without root (or sudo -n)
+# it only prints a note and the browser test skips with the reason.
+CHROMIUM ?= /usr/bin/chromium
+browser:
+	@if [ -x $(CHROMIUM) ]; then :; \
+	elif [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then \
+	    sudo -n apt-get update -qq && sudo -n env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	else echo "note: $(CHROMIUM) is missing and apt-get needs root: the browser test will skip"; fi
+
+test: setup browser
 	$(PY) -m pytest -m "not slow" tests
 
 test-slow: setup
