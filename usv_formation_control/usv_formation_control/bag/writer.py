@@ -26,7 +26,7 @@ import io
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -124,7 +124,6 @@ class _ChunkState:
     nbytes: int = 0
     wall_start: float = 0.0
     flushed_chunks: int = 0
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 class BagWriter:
