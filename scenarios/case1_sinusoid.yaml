@@ -37,5 +37,5 @@ controller:
   switch: {delta: 0.5, delta_real: 0.5}       # eq. 33 (delta_real: notes, pitfalls)
   formation_epsilon: 0.5                      # eq. 34
   differentiator: {alpha: 0.05, max_gain: 2.5}  # eq. 31, gain capped (notes §8)
-  collision_avoidance: {enabled: true, d_safe: 1.5, lookahead_s: 2.0}  # section 3.6, notes §10
+  collision_avoidance: {enabled: true, d_safe: 1.5, horizon_s: 8.0, max_offset: 4.0, offset_rate: 0.4}  # section 3.6, notes §10
 metrics: {steady_after_s: 60.0, converged_below_m: 0.5}

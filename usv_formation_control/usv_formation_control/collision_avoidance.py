@@ -1,11 +1,18 @@
 """Inter-vessel collision avoidance (section 3.6, notes §10).
 
-The printed branches compare an angle with itself; this implements their intent. When
-a neighbour is within D_safe and the two are closing (relative velocity towards each
-other), the follower's desired heading is turned to the line of sight +-pi/2, on the
-side nearer its current desired heading, so that its velocity carries it away from
-the neighbour; the desired position is moved ahead along that heading at the desired
-speed. Once clear (farther than D_safe or opening), the formation reference returns.
+The printed branches compare an angle with itself; this implements their intent:
+
+- Trigger: a neighbour within D_safe and closing, as printed, or, because at a 3-4 m/s
+  closing speed D_safe is crossed within one control period, a closest point of
+  approach (straight-line extrapolation of both velocities) closer than D_safe within
+  ``horizon_s``.
+- Escape (the law of sines of section 3.6): own headings phi_d at the own speed |v| for
+  which the relative velocity v - v_nb points along phi_td = phi +- pi/2, i.e. stops
+  closing (phi is the line of sight). Of these candidates (both sides; phi_td itself
+  where a side has none) the one nearest the formation reference's heading is taken:
+  the least deviation, which also keeps the MPC's heading error small.
+- The follower then tracks a point ahead along phi_d at that speed; once the threat is
+  over, the formation reference returns.
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usv_plant_sim.vessel_model import rotation, wrap_angle
+from usv_plant_sim.vessel_model import inverse_dynamics, rotation, wrap_angle
 
 from .reference import ReferencePoint
 
@@ -24,50 +31,98 @@ from .reference import ReferencePoint
 class CollisionAvoidanceConfig:
     enabled: bool = True
     d_safe: float = 2.0
-    """D_safe [m]: closer than this and closing triggers avoidance."""
-    lookahead_s: float = 2.0
-    """How far ahead the avoidance reference is placed [s of travel at the desired speed]."""
+    """D_safe [m]: a neighbour predicted closer than this triggers avoidance."""
+    horizon_s: float = 8.0
+    """How far ahead a closest point of approach counts as a threat [s]."""
+    max_offset: float = 4.0
+    """Largest displacement of the tracked position [m]."""
+    offset_rate: float = 0.4
+    """Largest change of that displacement per control step [m]."""
 
     def __post_init__(self) -> None:
-        if not (self.d_safe > 0 and self.lookahead_s > 0):
-            raise ValueError("collision_avoidance.d_safe and lookahead_s must be positive")
+        if not (self.d_safe > 0 and self.horizon_s >= 0 and self.max_offset > 0 and self.offset_rate > 0):
+            raise ValueError("collision_avoidance: d_safe, max_offset and offset_rate must be positive, horizon_s >= 0")
 
 
 def world_velocity(state: np.ndarray) -> np.ndarray:
+    """[x', y'] of a vessel state [x, y, psi, u, v, r] [m/s]."""
     return rotation(state[2]) @ state[3:5]
 
 
-def avoidance_heading(own: np.ndarray, neighbour: np.ndarray, preferred: float) -> float:
-    """Line-of-sight angle +-pi/2 (away from the neighbour), the side nearer ``preferred``."""
-    los = math.atan2(neighbour[1] - own[1], neighbour[0] - own[0])
-    candidates = (los + 0.5 * math.pi, los - 0.5 * math.pi)
-    return min(candidates, key=lambda c: abs(wrap_angle(c - preferred)))
+def closest_approach(own: np.ndarray, neighbour: np.ndarray) -> tuple[float, float, float]:
+    """(distance now, time of the closest approach >= 0, distance then) for straight-line motion."""
+    rel = neighbour[:2] - own[:2]
+    vrel = world_velocity(own) - world_velocity(neighbour)  # own velocity relative to the neighbour
+    d = float(np.hypot(*rel))
+    speed2 = float(vrel @ vrel)
+    t_cpa = 0.0 if speed2 < 1e-12 else max(0.0, float(rel @ vrel) / speed2)
+    d_cpa = float(np.hypot(*(rel - vrel * t_cpa)))
+    return d, t_cpa, d_cpa
 
 
-def closest_threat(own: np.ndarray, neighbours: list[np.ndarray], d_safe: float) -> np.ndarray | None:
-    """The nearest neighbour within d_safe that is closing, or None."""
+def threat_of(config: CollisionAvoidanceConfig, own: np.ndarray, neighbours: list[np.ndarray]) -> np.ndarray | None:
+    """The neighbour with the nearest predicted approach below D_safe, or None."""
     best, best_d = None, math.inf
-    v_own = world_velocity(own)
     for nb in neighbours:
-        rel = nb[:2] - own[:2]
-        d = float(np.hypot(*rel))
-        closing = float((v_own - world_velocity(nb)) @ rel) > 0.0
-        if d <= d_safe and closing and d < best_d:
-            best, best_d = nb, d
+        d, t_cpa, d_cpa = closest_approach(own, nb)
+        closing = t_cpa > 0.0
+        if closing and (d <= config.d_safe or (d_cpa < config.d_safe and t_cpa <= config.horizon_s)):
+            if d_cpa < best_d:
+                best, best_d = nb, d_cpa
     return best
 
 
-def avoid(config: CollisionAvoidanceConfig, own: np.ndarray, ref: ReferencePoint,
-          neighbours: list[np.ndarray]) -> tuple[ReferencePoint, bool]:
-    """The reference to track this step and whether avoidance is active."""
-    if not config.enabled or not neighbours:
-        return ref, False
-    threat = closest_threat(own, neighbours, config.d_safe)
-    if threat is None:
-        return ref, False
-    psi = avoidance_heading(own, threat, ref.state[2])
-    speed = max(ref.state[3], own[3], 0.5)
-    psi = ref.state[2] + wrap_angle(psi - ref.state[2])  # keep the reference heading continuous
-    ahead = own[:2] + speed * config.lookahead_s * np.array([math.cos(psi), math.sin(psi)])
-    state = np.array([ahead[0], ahead[1], psi, speed, 0.0, 0.0])
-    return ReferencePoint(state, ref.thrust.copy()), True
+def miss_vector(own: np.ndarray, neighbour: np.ndarray, t_cpa: float) -> np.ndarray:
+    """From own position to the neighbour's at the closest approach (straight lines)."""
+    rel = neighbour[:2] - own[:2]
+    vrel = world_velocity(own) - world_velocity(neighbour)
+    return rel - vrel * t_cpa
+
+
+class CollisionAvoidance:
+    """Per follower: ``step(own, neighbours) -> offset`` of the tracked position [m].
+
+    For every neighbour whose closest approach within ``horizon_s`` is nearer than
+    ``clearance`` = 2 D_safe (or that is already within D_safe and closing), the target
+    controller 2 tracks is pushed away from where the neighbour will be at the closest
+    approach, by the missing clearance (capped at ``max_offset``); head-on, to
+    starboard. Both vessels of a pair push apart. The offset changes by at most
+    ``offset_rate`` per step, so the tracked target never jumps: the real hull is open-loop
+    unstable in yaw at speed and a jump in its target is what makes it spin (notes,
+    pitfalls). With no threat the offset decays back to zero at the same rate.
+    """
+
+    def __init__(self, config: CollisionAvoidanceConfig) -> None:
+        self.config = config
+        self.offset = np.zeros(2)
+
+    def step(self, own: np.ndarray, neighbours: list[np.ndarray]) -> np.ndarray:
+        cfg = self.config
+        want = np.zeros(2)
+        if cfg.enabled:
+            clearance = 2.0 * cfg.d_safe
+            for nb in neighbours:
+                d, t_cpa, d_cpa = closest_approach(own, nb)
+                if t_cpa <= 0.0 or t_cpa > cfg.horizon_s or d_cpa >= clearance:
+                    continue
+                miss = miss_vector(own, nb, t_cpa)
+                norm = float(np.hypot(*miss))
+                if norm > 1e-6:
+                    away = -miss / norm
+                else:  # head-on: to starboard of the line of sight
+                    los = (nb[:2] - own[:2]) / max(d, 1e-9)
+                    away = np.array([los[1], -los[0]])
+                want += away * (clearance - d_cpa)
+            size = float(np.hypot(*want))
+            if size > cfg.max_offset:
+                want *= cfg.max_offset / size
+        change = want - self.offset
+        size = float(np.hypot(*change))
+        if size > cfg.offset_rate:
+            change *= cfg.offset_rate / size
+        self.offset = self.offset + change
+        return self.offset.copy()
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.offset != 0.0))

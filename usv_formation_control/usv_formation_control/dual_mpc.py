@@ -280,7 +280,10 @@ class DualMPC:
         return target, inverse_dynamics(self.params, target[3:], nu_dot)
 
     # -- one step -----------------------------------------------------------------------
-    def step(self, state: np.ndarray, ref: ReferencePoint) -> ControlOutput:
+    def step(self, state: np.ndarray, ref: ReferencePoint, target_offset: np.ndarray | None = None) -> ControlOutput:
+        """One control step. ``target_offset`` [m] (collision avoidance, section 3.6)
+        displaces the position controller 2 tracks this step; the virtual USV and the
+        mode switch keep following ``ref``."""
         cfg = self.config
         t0 = time.perf_counter()
         state = np.asarray(state, dtype=float)
@@ -300,6 +303,9 @@ class DualMPC:
         else:
             target, thrust_ref = ref.state, ref.thrust
         self._propagate_virtual_from(virtual_now)
+        if target_offset is not None:
+            target = np.array(target, dtype=float)
+            target[:2] += target_offset
 
         # Controller 2 (eq. 3), linearised at the tracked point (eq. 10).
         err = state - target

@@ -14,7 +14,7 @@ import numpy as np
 
 from usv_plant_sim.vessel_model import VesselParams
 
-from .collision_avoidance import CollisionAvoidanceConfig, avoid
+from .collision_avoidance import CollisionAvoidance, CollisionAvoidanceConfig
 from .dual_mpc import ControlOutput, DualMPC, DualMPCConfig
 from .reference import ReferencePoint, follower_reference
 
@@ -34,13 +34,13 @@ class FollowerController:
                  avoidance: CollisionAvoidanceConfig, state0: np.ndarray) -> None:
         self.params = params
         self.offset = np.asarray(offset, dtype=float)
-        self.avoidance = avoidance
+        self.avoidance = CollisionAvoidance(avoidance)
         self.mpc = DualMPC(params, config, state0)
         self._psi_prev: float | None = float(state0[2])
 
     def step(self, state: np.ndarray, frame: np.ndarray, neighbours: list[np.ndarray]) -> FollowerOutput:
         ref = follower_reference(self.params, frame, self.offset, self._psi_prev)
         self._psi_prev = float(ref.state[2])
-        tracked, avoiding = avoid(self.avoidance, state, ref, neighbours)
-        control = self.mpc.step(state, tracked)
-        return FollowerOutput(control, ref, avoiding)
+        offset = self.avoidance.step(state, neighbours)
+        control = self.mpc.step(state, ref, target_offset=offset if self.avoidance.active else None)
+        return FollowerOutput(control, ref, self.avoidance.active)
