@@ -1,9 +1,97 @@
-"""``usv-formation replay | verify | play``: analysis of recorded bags (issue "replay")."""
+"""``usv-formation replay | verify | play``: analysis of recorded bags (issue "replay").
+
+Exit codes of these commands (interfaces.md plus one for damaged bags):
+
+- 0: done; the bag was complete.
+- 1: ``verify`` found a step where a controller does not reproduce its recorded command
+  (the first diverging step and field are printed last).
+- 2: bad input: not a bag (missing, empty, not MCAP, no ros2 profile), a bag without the
+  scenario/topics the command needs, bad arguments; one line naming what is wrong.
+- 3: done, but the bag is damaged or truncated (recorder killed, file cut, bad-CRC chunk):
+  everything up to the last readable message was used; the last stderr line says from
+  which time the data is missing and why (``replay`` also writes it to metrics.json
+  ``"truncated": {"from_t": ..., "reason": ...}`` and the report's banner).
+- 130: ``play`` stopped by SIGINT/SIGTERM (Ctrl-C) before the end of the bag.
+
+Only the modules a command needs are imported (``play`` imports rclpy, the others not).
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_TRUNCATED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+_EPILOG = ("exit status: 0 done; 1 verification failed; 2 bad input (not a bag, missing "
+           "scenario or topics, bad arguments); 3 done but the bag is truncated/damaged "
+           "(data used up to the last readable message; the time it ends is printed)")
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    from .cli import Progress
+    from .play import PlayConfig, PlayError, play
+
+    try:
+        config = PlayConfig(bag=Path(args.bag), rate=args.rate, topics=tuple(args.topics or ()),
+                            domain_id=args.domain_id, clock=not args.no_clock,
+                            clock_hz=args.clock_hz, wait_subscribers_s=args.wait_subscribers)
+    except PlayError as exc:
+        print(f"usv-formation play: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    stop = {"signal": 0}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = play(config, stop=lambda: stop["signal"] != 0,
+                      progress=Progress(f"play {config.bag.name}", 1e-9))
+    except PlayError as exc:
+        print(f"usv-formation play: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    total = sum(result.published.values())
+    span = ((result.last_ns - result.first_ns) / 1e9
+            if result.first_ns is not None and result.last_ns is not None else 0.0)
+    line = (f"played {total} messages on {len(result.published)} topics "
+            f"({span:.1f} s of bag time at rate {config.rate:g}"
+            + (f", {result.clock_ticks} /clock ticks" if config.clock else "") + ")")
+    print(line)
+    if result.interrupted:
+        t = f" at bag time {result.last_ns / 1e9:.3f} s" if result.last_ns is not None else ""
+        print(f"usv-formation play: interrupted{t}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if result.truncated:
+        t = f"{result.last_ns / 1e9:.3f} s" if result.last_ns is not None else "the start"
+        print(f"usv-formation play: warning: bag truncated after {t}: {result.damage}",
+              file=sys.stderr)
+        return EXIT_TRUNCATED
+    return EXIT_OK
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the bag subcommands to the CLI (not yet implemented: nothing is added)."""
+    """Add ``play`` (and, once their modules exist, ``replay`` and ``verify``)."""
+    p = sub.add_parser(
+        "play", help="republish a bag into a live ROS 2 graph with its recorded timing",
+        description="Republish the recorded topics (raw CDR) with their recorded timing "
+                    "scaled by --rate, and /clock from the recorded log times (exactly one "
+                    "/clock publisher: a recorded /clock is not republished unless "
+                    "--no-clock). Ctrl-C stops cleanly.",
+        epilog=_EPILOG + "; 130 interrupted by Ctrl-C/SIGTERM")
+    p.add_argument("bag", help="rosbag2 directory or .mcap file")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
+    p.add_argument("--no-clock", action="store_true",
+                   help="do not generate /clock (a recorded /clock is republished instead)")
+    p.add_argument("--clock-hz", type=float, default=20.0,
+                   help="extra /clock ticks per wall second between messages (default 20, 0: none)")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="SECONDS",
+                   help="wait up to SECONDS for every played topic to have a subscriber before starting")
+    p.set_defaults(func=cmd_play)
