@@ -179,7 +179,16 @@ class InteriorPointSolver:
             kmat += H
             kdiag = kmat.reshape(-1)[::n + 1]  # a view of K's diagonal
             kdiag += d[:n]
-            chol, info = dpotrf(kmat, lower=1, clean=0, overwrite_a=1)
+            chol, info = dpotrf(kmat, lower=1, clean=0, overwrite_a=0)
+            # Near the solution mu/s of the active rows grows without bound; with many box
+            # and cumulative rows active together (recorded Case I QPs: 31 of 64) K loses
+            # definiteness to rounding. A diagonal shift tiny against K's scale restores it.
+            shift = 1e-14 * float(kdiag.max())
+            while info != 0 and shift < 1e-6 * float(kdiag.max()):
+                shifted = kmat.copy()
+                shifted.reshape(-1)[::n + 1] += shift
+                chol, info = dpotrf(shifted, lower=1, clean=0, overwrite_a=1)
+                shift *= 100.0
             return chol if info == 0 else None
 
         # Iterate: z (n) and v = [s; mu] (2p), so steps and step lengths are one array op.
