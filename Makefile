@@ -40,8 +40,16 @@ test: setup browser
 test-slow: setup
 	$(PY) -m pytest -m slow tests
 
-bench: setup
-	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+# The do-mpc (CasADi + IPOPT) baseline of bench_qp.py, pinned in bench/requirements-bench.txt,
+# goes into its own folder so that it never changes the project's pins.
+BENCH_PKGS := .bench-pkgs
+$(BENCH_PKGS)/.stamp: bench/requirements-bench.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --target $(BENCH_PKGS) --no-deps -r bench/requirements-bench.txt
+	@touch $@
+
+bench: setup $(BENCH_PKGS)/.stamp
+	@for b in bench/bench_*.py; do echo "== $$b"; extra=""; [ "$$b" = bench/bench_qp.py ] && extra=--dompc; \
+	    PYTHONPATH=$(CURDIR)/$(BENCH_PKGS) $(PY) $$b $$extra || exit 1; done
 
 clean:
-	rm -rf $(OUT) build install log .pytest_cache
+	rm -rf $(OUT) build install log .pytest_cache $(BENCH_PKGS)
