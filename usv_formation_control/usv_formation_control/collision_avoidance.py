@@ -1,37 +1,37 @@
 """Inter-vessel collision avoidance (section 3.6, notes §10).
 
-The printed branches compare an angle with itself; this implements their intent:
+The printed branches compare an angle with itself; this implements their intent, that
+a follower closing on a neighbour is steered so that the relative velocity no longer
+points at it, and returns to the formation reference once clear:
 
-- Trigger: a neighbour within D_safe and closing, as printed, or, because at a 3-4 m/s
-  closing speed D_safe is crossed within one control period, a closest point of
-  approach (straight-line extrapolation of both velocities) closer than D_safe within
-  ``horizon_s``.
-- Escape (the law of sines of section 3.6): own headings phi_d at the own speed |v| for
-  which the relative velocity v - v_nb points along phi_td = phi +- pi/2, i.e. stops
-  closing (phi is the line of sight). Of these candidates (both sides; phi_td itself
-  where a side has none) the one nearest the formation reference's heading is taken:
-  the least deviation, which also keeps the MPC's heading error small.
-- The follower then tracks a point ahead along phi_d at that speed; once the threat is
-  over, the formation reference returns.
+- Trigger: as printed, a neighbour within D_safe and closing; and, because two
+  followers closing at 3-4 m/s cross D_safe within one control period, a closest point
+  of approach (straight-line extrapolation of both velocities) nearer than the
+  clearance 2 D_safe within ``horizon_s``.
+- Response: the position controller 2 tracks is pushed away from where the neighbour
+  will be at the closest approach, by the missing clearance, at a bounded rate. Both
+  vessels of a pair push apart. The printed response, turning the desired heading to
+  the line of sight +-pi/2, makes the MPC's heading error jump by up to 2.6 rad; this
+  hull is open-loop unstable in yaw at speed, and measured, it spun and the formation
+  diverged (docs/design.md).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from usv_plant_sim.vessel_model import inverse_dynamics, rotation, wrap_angle
-
-from .reference import ReferencePoint
+from usv_plant_sim.vessel_model import rotation
 
 
 @dataclass(frozen=True)
 class CollisionAvoidanceConfig:
     enabled: bool = True
-    d_safe: float = 2.0
-    """D_safe [m]: a neighbour predicted closer than this triggers avoidance."""
+    """Section 3.6 on."""
+    d_safe: float = 1.5
+    """D_safe [m]; the paper gives no value: 1.5 m is about 1.2 lengths of this 1.255 m hull.
+    A closest approach nearer than 2 D_safe within ``horizon_s`` triggers avoidance."""
     horizon_s: float = 8.0
     """How far ahead a closest point of approach counts as a threat [s]."""
     max_offset: float = 4.0
@@ -58,18 +58,6 @@ def closest_approach(own: np.ndarray, neighbour: np.ndarray) -> tuple[float, flo
     t_cpa = 0.0 if speed2 < 1e-12 else max(0.0, float(rel @ vrel) / speed2)
     d_cpa = float(np.hypot(*(rel - vrel * t_cpa)))
     return d, t_cpa, d_cpa
-
-
-def threat_of(config: CollisionAvoidanceConfig, own: np.ndarray, neighbours: list[np.ndarray]) -> np.ndarray | None:
-    """The neighbour with the nearest predicted approach below D_safe, or None."""
-    best, best_d = None, math.inf
-    for nb in neighbours:
-        d, t_cpa, d_cpa = closest_approach(own, nb)
-        closing = t_cpa > 0.0
-        if closing and (d <= config.d_safe or (d_cpa < config.d_safe and t_cpa <= config.horizon_s)):
-            if d_cpa < best_d:
-                best, best_d = nb, d_cpa
-    return best
 
 
 def miss_vector(own: np.ndarray, neighbour: np.ndarray, t_cpa: float) -> np.ndarray:

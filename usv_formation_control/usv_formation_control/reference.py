@@ -176,13 +176,3 @@ def follower_reference(params: VesselParams, frame: np.ndarray, offset: np.ndarr
     """Reference state and thrust of a follower with offset L_j in ``frame`` (eq. 4, 5)."""
     p, dp, ddp = offset_point(frame, offset)
     return reference_from_derivatives(params, p, dp, ddp, None, previous_psi)
-
-
-def vessel_frame(state: np.ndarray, body_acc: np.ndarray) -> np.ndarray:
-    """Formation frame of a vessel with state [x, y, psi, u, v, r] and body
-    accelerations [u', v', r'] (used after the eq. 34 switch: the actual leader)."""
-    psi, u, v, r = state[2], state[3], state[4], state[5]
-    rot = rotation(psi)
-    vel = rot @ np.array([u, v])
-    acc = rot @ np.array([body_acc[0] - v * r, body_acc[1] + u * r])
-    return np.array([state[0], state[1], psi, vel[0], vel[1], r, acc[0], acc[1], body_acc[2]])

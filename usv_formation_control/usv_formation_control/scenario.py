@@ -148,10 +148,8 @@ class ControllerSpec:
     """epsilon of judgment #2 (eq. 34) on ||leader pose - virtual leader pose||."""
     observer_bandwidth: tuple[float, float, float] = (6.0, 2.0, 6.0)
     """L = diag(...) [1/s] (section 5.1)."""
-    collision_avoidance: CollisionAvoidanceConfig = field(
-        default_factory=lambda: CollisionAvoidanceConfig(d_safe=1.5))
-    """Section 3.6. D_safe = 1.5 m (the paper gives no value): about 1.2 hull lengths of
-    this 1.255 m model."""
+    collision_avoidance: CollisionAvoidanceConfig = field(default_factory=CollisionAvoidanceConfig)
+    """Section 3.6 (notes §10)."""
 
     def __post_init__(self) -> None:
         if not (self.formation_epsilon > 0):
