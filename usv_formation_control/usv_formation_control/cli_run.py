@@ -1,9 +1,53 @@
-"""``usv-formation run``: the distributed formation (issue "distributed ROS 2 system")."""
+"""``usv-formation run``: the distributed formation (issue "distributed ROS 2 system").
+
+``usv-formation run SCENARIO --out DIR [--set k=v ...] [--realtime] [--domain-id N]
+[--network] [--timeout-s S]``: one OS process per node over DDS, recorded to ``DIR/bag``,
+then analysed like ``sim`` (see ``orchestrator`` for the sequence). Exit codes: 0 done,
+1 the run failed (reason printed last), 2 bad input (nothing started), 130 interrupted.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+
+_EPILOG = ("exit status: 0 done; 1 the run failed (a node died, graph not connected in time, stalled, "
+           "messages lost; the reason is printed last); 2 bad input (nothing started); "
+           "130 interrupted by Ctrl-C/SIGTERM (nodes stopped in order, bag finished, no analysis)")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .orchestrator import RunOptions, run_scenario
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)  # ScenarioError -> exit 2 in cli.main
+    options = RunOptions(out=Path(args.out), realtime=args.realtime, domain_id=args.domain_id,
+                         network=args.network, timeout_s=args.timeout_s)
+    result = run_scenario(scenario, options)
+    t = result.timings
+    if result.exit_code == 0 and "stepping_s" in t:
+        print(f"simulated {scenario.duration_s:.0f} s in {t['stepping_s']:.2f} s wall after a {t['startup_s']:.2f} s "
+              f"start-up (real-time factor {t['realtime_factor']:.1f}); domain {result.domain_id}")
+    if result.exit_code != 0:
+        print(f"usv-formation run: {'error: ' if result.exit_code != 130 else ''}{result.reason}", file=sys.stderr)
+    return result.exit_code
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``run`` subcommand to the CLI (not yet implemented: nothing is added)."""
+    """Add the ``run`` subcommand to the CLI."""
+    p = sub.add_parser("run", help="one OS process per node, ROS 2 over DDS, records a bag, then analyses it",
+                       description=__doc__.split("\n\n")[1].replace("\n", " "), epilog=_EPILOG)
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--out", required=True, help="output directory (must not hold a bag yet)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field by dotted path (repeatable)")
+    p.add_argument("--realtime", action="store_true",
+                   help="plants step on the steady clock at the control period (default: lockstep)")
+    p.add_argument("--domain-id", type=int, default=None, metavar="N",
+                   help="ROS domain id (default: a free one in 100..230)")
+    p.add_argument("--network", action="store_true",
+                   help="discover peers on the subnet (default: localhost only)")
+    p.add_argument("--timeout-s", type=float, default=60.0, metavar="S",
+                   help="limit for connecting the graph and for a run without progress (default 60 s)")
+    p.set_defaults(func=cmd_run)

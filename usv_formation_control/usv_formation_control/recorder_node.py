@@ -83,6 +83,8 @@ class RecorderConfig:
                                  default=0.5)
     attachments: tuple[str, ...] = _p("files embedded in the bag (scenario, params)",
                                       default=())
+    attachment_names: tuple[str, ...] = _p(
+        "names of the attachments in the bag, one per file (empty: the file names)", default=())
     metadata_json: str = _p(
         "JSON object written as MCAP Metadata: {name: {key: value}}; non-object values "
         "go to a record named 'usv_formation'", default="")
@@ -114,6 +116,11 @@ class RecorderConfig:
         for a in self.attachments:
             if not Path(a).is_file():
                 raise RecorderConfigError(f"attachments: {a} is not a file")
+        if self.attachment_names and len(self.attachment_names) != len(self.attachments):
+            raise RecorderConfigError(
+                f"attachment_names: {len(self.attachment_names)} names for {len(self.attachments)} attachments")
+        if len(set(self.attachment_names)) != len(self.attachment_names):
+            raise RecorderConfigError("attachment_names: names must be unique")
         if self.metadata_json:
             try:
                 doc = json.loads(self.metadata_json)
@@ -263,9 +270,12 @@ class RecorderNode(Node):
 
     def _embed(self, cfg: RecorderConfig) -> None:
         names: set[str] = set()
-        for a in cfg.attachments:
+        for i, a in enumerate(cfg.attachments):
             p = Path(a)
-            name = p.name if p.name not in names else str(p)
+            if cfg.attachment_names:
+                name = cfg.attachment_names[i]
+            else:
+                name = p.name if p.name not in names else str(p)
             names.add(name)
             media = {".yaml": "application/yaml", ".yml": "application/yaml",
                      ".json": "application/json", ".csv": "text/csv",

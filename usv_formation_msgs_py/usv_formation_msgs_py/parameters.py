@@ -10,7 +10,8 @@ Recognised metadata keys: ``description`` (str), ``unit`` (str), ``min`` / ``max
 ``read_only`` (bool, default True: a node reads its config once, so a later
 ``ros2 param set`` must fail loudly instead of being silently ignored).
 
-Field types: ``bool``, ``int``, ``float``, ``str``, tuples of one of those
+Field types: ``bool``, ``int``, ``float``, ``str``, ``Literal`` of strings (a string whose
+choices are the literal's values), tuples of one of those
 (``tuple[float, float, float]`` has a fixed length, ``tuple[float, ...]`` does not) and
 nested dataclasses, which become dotted names (``disturbance.amplitude``) and nested
 maps in YAML.
@@ -107,9 +108,21 @@ def _type_hints(cls: type) -> dict[str, Any]:
         return {f.name: f.type for f in dataclasses.fields(cls)}
 
 
+def _literal_choices(tp: Any) -> tuple[str, ...] | None:
+    """The allowed strings of ``Literal["a", "b"]``, or None for any other type."""
+    if typing.get_origin(tp) is typing.Literal:
+        args = typing.get_args(tp)
+        if args and all(isinstance(a, str) for a in args):
+            return tuple(args)
+    return None
+
+
 def _leaf_kind(name: str, tp: Any) -> tuple[str, int | None]:
     if tp in SCALAR_KINDS:
         return SCALAR_KINDS[tp], None
+    if _literal_choices(tp) is not None:
+        # A Literal of strings (e.g. ControllerSpec.qp_solver) is a string with choices.
+        return "string", None
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis and args[0] in SCALAR_KINDS:
@@ -145,7 +158,7 @@ def parameter_specs(cls: type, prefix: str = "", default: Any = MISSING) -> list
             continue
         kind, length = _leaf_kind(name, tp)
         md = f.metadata
-        choices = md.get("choices")
+        choices = md.get("choices", _literal_choices(tp))
         specs.append(ParameterSpec(
             name=name, kind=kind, default=value, length=length,
             description=str(md.get("description", "")), unit=str(md.get("unit", "")),

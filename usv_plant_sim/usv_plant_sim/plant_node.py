@@ -257,11 +257,23 @@ class PlantNode(Node):
             "watchdog": ("tripped" if self.watchdog_tripped else "ok") if self.config.mode == "realtime" else "off",
             "odom_subscribers": int(self.odom_pub.get_subscription_count()),
             "thrust_publishers": int(self.thrust_sub.get_publisher_count()),
+            # Matched readers of the other outputs, so that an orchestrator can tell the
+            # whole graph is connected before it starts the run (-1: no /clock publisher).
+            "disturbance_subscribers": int(self.disturbance_pub.get_subscription_count()),
+            "status_subscribers": int(self.status_pub.get_subscription_count()),
+            "clock_subscribers": -1 if self.clock_pub is None else int(self.clock_pub.get_subscription_count()),
         }
 
+    def _matched_counts(self) -> tuple[int, ...]:
+        return (self.odom_pub.get_subscription_count(), self.thrust_sub.get_publisher_count(),
+                self.disturbance_pub.get_subscription_count(), self.status_pub.get_subscription_count(),
+                -1 if self.clock_pub is None else self.clock_pub.get_subscription_count())
+
     def _publish_status(self, force: bool) -> None:
-        """Publish when forced (period, step multiple) or when state, level or watchdog changed."""
-        key = (self.state, self.level, self.watchdog_tripped)
+        """Publish when forced (period, step multiple) or when state, level or watchdog changed
+        (while waiting also when a matched count changed, so the graph's progress shows at once)."""
+        key = (self.state, self.level, self.watchdog_tripped,
+               self._matched_counts() if self.state == "waiting" else None)
         if not force and key == self._last_status_key:
             return
         self._last_status_key = key

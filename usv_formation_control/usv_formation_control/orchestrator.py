@@ -1,0 +1,771 @@
+"""``usv-formation run``: the formation as one OS process per node over DDS, recorded and analysed.
+
+Sequence (interfaces.md, issue "distributed ROS 2 system"):
+
+1. ``plan_run``: from the validated scenario, the nodes of the run (the recorder, a plant
+   per vessel, the leader and the followers), their typed configs and the expected graph:
+   every topic with its publisher and subscriber nodes. Written to ``DIR/params/<node>.yaml``
+   (rcl params-file format) and ``DIR/scenario.yaml`` before anything starts.
+2. Each node starts as its own process through its console script (the executable
+   ``ros2 run <pkg> <exe>`` starts) with ``--ros-args -r __ns:=/<id> -r __node:=<name>
+   --params-file ...``, stdout and stderr to ``DIR/logs/<node>.log``, on an isolated
+   domain (``ROS_DOMAIN_ID``, localhost discovery unless ``network``). Children run in
+   their own process groups (a terminal's Ctrl-C reaches only this process, which then
+   stops them in order) and get ``PR_SET_PDEATHSIG`` (SIGTERM for the recorder so it still
+   finishes the bag, SIGKILL for the others), so none outlives this process.
+3. Wait until the graph is connected: every node has reported, in its status, matched
+   counts that cover the planned links (plants: odom/thrust/disturbance/status/clock;
+   controllers: ``pub.<topic>`` / ``sub.<topic>``). Until then no plant has published a
+   sample, so no message of the run can be lost to a late match. On timeout the error
+   names each missing link (and which endpoints this process cannot even see).
+4. ``~/start`` on every plant at once (realtime plants then tick in phase); progress in
+   simulation time from the controllers' per-step statuses; the plants stop after the
+   sample of the last step, the run is done when every controller has answered it.
+5. Stop in order: controllers, plants, recorder (SIGINT; SIGKILL after a timeout).
+6. Read the bag back (``bag_timeseries``), check that no message was lost, and write
+   ``metrics.json``, ``timeseries.csv``, figures and ``report.html`` with
+   ``cli.write_analysis``; ``--realtime`` adds ``loop_timing`` to the metrics. ``run.json``
+   holds the run's own numbers (domain, start-up and stepping wall time, real-time factor,
+   per-process memory).
+
+Exit codes: 0 done; 1 the run failed (a node died: its name, exit status and last log
+lines are printed; graph not connected in time; stalled; messages lost); 2 bad input
+(nothing started); 130 interrupted (Ctrl-C / SIGTERM): the nodes are stopped in order and
+the bag is finished, no analysis.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+
+from usv_formation_msgs_py import topics
+from usv_formation_msgs_py.parameters import dataclass_to_params_yaml
+
+from . import node_config as nc
+from .scenario import Scenario
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+RUN_ID_ENV = "USV_FORMATION_RUN_ID"
+"""Set in every child's environment: finds a run's processes in /proc (tests, cleanup)."""
+
+DOMAIN_RANGE = (100, 230)
+"""Domains picked at random when none is given (Fast DDS ports limit ids to <= 232)."""
+
+TYPES = {
+    "odom": "nav_msgs/msg/Odometry",
+    "thrust": "geometry_msgs/msg/WrenchStamped",
+    "virtual_odom": "nav_msgs/msg/Odometry",
+    "status": "diagnostic_msgs/msg/DiagnosticArray",
+    "disturbance": "geometry_msgs/msg/WrenchStamped",
+}
+REFERENCE_TYPE = "trajectory_msgs/msg/MultiDOFJointTrajectory"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+ORCHESTRATOR = "<orchestrator>"
+"""Stands for this process's own subscriptions in the planned graph."""
+
+
+class RunError(RuntimeError):
+    """The run failed (exit 1); the message is the reason printed last."""
+
+
+class BadInput(ValueError):
+    """Bad options or output directory (exit 2, nothing started)."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    out: Path
+    realtime: bool = False
+    domain_id: int | None = None
+    network: bool = False
+    timeout_s: float = 60.0
+    """Wall-time limit for connecting the graph, and for a run without progress."""
+    stop_timeout_s: float = 5.0
+    """SIGINT -> SIGKILL grace of a controller or plant (the recorder gets 3x)."""
+    progress: bool = True
+    analyse: bool = True
+
+
+@dataclass(frozen=True)
+class NodeLaunch:
+    """One process of the run."""
+
+    name: str
+    """Log and params file name, ``<id>_<node>`` or ``recorder``."""
+    package: str
+    executable: str
+    namespace: str
+    node_name: str
+    role: str
+    """``recorder``, ``plant`` or ``controller`` (also the shutdown order, reversed)."""
+    vessel_id: str | None
+    params_yaml: str
+
+    @property
+    def fqn(self) -> str:
+        return f"{self.namespace.rstrip('/')}/{self.node_name}"
+
+
+@dataclass(frozen=True)
+class Link:
+    """A planned topic: its publisher nodes and subscriber nodes (fully qualified)."""
+
+    topic: str
+    type_name: str
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    scenario: Scenario
+    nodes: tuple[NodeLaunch, ...]
+    links: tuple[Link, ...]
+    realtime: bool
+
+    def link(self, topic: str) -> Link:
+        return next(lk for lk in self.links if lk.topic == topic)
+
+    def expected_counts(self) -> dict[str, int]:
+        """Messages per recorded topic in a complete run (controller statuses: per step)."""
+        n = self.scenario.steps
+        out = {lk.topic: n for lk in self.links}
+        return out
+
+
+@dataclass
+class RunResult:
+    exit_code: int
+    reason: str = ""
+    domain_id: int | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    rss_kib: dict[str, int] = field(default_factory=dict)
+    metrics: dict[str, Any] | None = None
+    bag_counts: dict[str, int] = field(default_factory=dict)
+
+
+# --- plan ------------------------------------------------------------------------------------------
+
+def _ctrl_name(role: str) -> str:
+    return nc.NODE_LEADER if role == "leader" else nc.NODE_FOLLOWER
+
+
+def plan_run(scenario: Scenario, out: Path, realtime: bool = False) -> RunPlan:
+    """Nodes, params files and the expected graph of a run (ROS-free)."""
+    sc = scenario
+    out = Path(out)
+    leader = sc.leader.id
+    followers = [v.id for v in sc.followers]
+    ctrl = {v.id: f"/{v.id}/{_ctrl_name(v.role)}" for v in sc.vessels}
+    plant = {v.id: f"/{v.id}/{nc.NODE_PLANT}" for v in sc.vessels}
+    rec = f"/{nc.NODE_RECORDER}"
+    links: list[Link] = []
+    for v in sc.vessels:
+        odom_subs = [ctrl[v.id]] + [ctrl[f] for f in followers if f != v.id] + [rec]
+        links += [
+            Link(topics.odom(v.id), TYPES["odom"], (plant[v.id],), tuple(odom_subs)),
+            Link(topics.thrust(v.id), TYPES["thrust"], (ctrl[v.id],), (plant[v.id], rec)),
+            Link(topics.virtual_odom(v.id), TYPES["virtual_odom"], (ctrl[v.id],), (rec,)),
+            Link(topics.status(v.id), TYPES["status"], (plant[v.id], ctrl[v.id]), (rec, ORCHESTRATOR)),
+            Link(topics.disturbance(v.id), TYPES["disturbance"], (plant[v.id],), (rec,)),
+        ]
+    links.append(Link(topics.FORMATION_REFERENCE, REFERENCE_TYPE, (ctrl[leader],),
+                      tuple(ctrl[f] for f in followers) + (rec,)))
+    links.append(Link(topics.CLOCK, CLOCK_TYPE, (plant[leader],), (rec,)))
+
+    mode = "realtime" if realtime else "lockstep"
+    nodes: list[NodeLaunch] = []
+    params_dir = out / "params"
+    rec_name = nc.NODE_RECORDER
+    for v in sc.vessels:
+        n_odom = len(next(lk for lk in links if lk.topic == topics.odom(v.id)).subscribers)
+        cfg = nc.plant_config(sc, v.id, mode=mode, publish_clock=(v.id == leader), expected_odom_subscribers=n_odom,
+                              start_when_matched=False)
+        nodes.append(NodeLaunch(f"{v.id}_{nc.NODE_PLANT}", "usv_plant_sim", "plant_node", f"/{v.id}", nc.NODE_PLANT,
+                                "plant", v.id, dataclass_to_params_yaml({plant[v.id]: cfg})))
+    for v in sc.vessels:
+        cfg = nc.leader_config(sc) if v.role == "leader" else nc.follower_config(sc, v.id)
+        name = _ctrl_name(v.role)
+        nodes.append(NodeLaunch(f"{v.id}_{name}", "usv_formation_control", f"{name}_node", f"/{v.id}", name,
+                                "controller", v.id, dataclass_to_params_yaml({ctrl[v.id]: cfg})))
+    attachments = [str(out / "scenario.yaml")] + [str(params_dir / f"{n.name}.yaml") for n in nodes] \
+        + [str(params_dir / f"{rec_name}.yaml")]
+    names = ["scenario.yaml"] + [f"params/{n.name}.yaml" for n in nodes] + [f"params/{rec_name}.yaml"]
+    rec_params = {
+        "bag_dir": str(out / "bag"),
+        "topics": [f"{lk.topic}:{lk.type_name}" for lk in links],
+        "log_time_source": "stamp",
+        "attachments": attachments,
+        "attachment_names": names,
+        "metadata_json": json.dumps({"usv_formation": {"scenario": sc.name, "mode": mode, "steps": sc.steps,
+                                                       "control_period_s": sc.control_period_s}}),
+        "drain_timeout_s": 2.0,
+    }
+    rec_yaml = yaml.safe_dump({rec: {"ros__parameters": rec_params}}, sort_keys=False, default_flow_style=None)
+    nodes.insert(0, NodeLaunch(rec_name, "usv_formation_control", "recorder_node", "/", nc.NODE_RECORDER,
+                               "recorder", None, rec_yaml))
+    return RunPlan(sc, tuple(nodes), tuple(links), realtime)
+
+
+def write_plan(plan: RunPlan, out: Path) -> None:
+    """``DIR/scenario.yaml`` and ``DIR/params/<node>.yaml``."""
+    (out / "params").mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    (out / "scenario.yaml").write_text(plan.scenario.to_yaml())
+    for n in plan.nodes:
+        (out / "params" / f"{n.name}.yaml").write_text(n.params_yaml)
+
+
+# --- environment -----------------------------------------------------------------------------------
+
+def find_executable(package: str, executable: str) -> Path | None:
+    """The console script: next to this Python (the venv's bin), then ``<prefix>/lib/<pkg>/<exe>``
+    of the ament index (a colcon install, as ``ros2 run`` finds it), then PATH."""
+    cand = Path(sys.executable).parent / executable
+    if cand.is_file() and os.access(cand, os.X_OK):
+        return cand
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        if (Path(prefix) / "share/ament_index/resource_index/packages" / package).exists():
+            cand = Path(prefix) / "lib" / package / executable
+            if cand.is_file() and os.access(cand, os.X_OK):
+                return cand
+    found = shutil.which(executable)
+    return Path(found) if found else None
+
+
+def domain_in_use(domain: int) -> bool:
+    """True if participant 0's unicast discovery port of ``domain`` (7410 + 250 d) is taken."""
+    port = 7400 + 250 * domain + 10
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return True
+    return False
+
+
+def pick_domain(rng: random.Random | None = None) -> int:
+    """A random domain in DOMAIN_RANGE that no local participant seems to use."""
+    rng = rng or random.Random()
+    ids = list(range(DOMAIN_RANGE[0], DOMAIN_RANGE[1] + 1))
+    rng.shuffle(ids)
+    for d in ids[:40]:
+        if not domain_in_use(d):
+            return d
+    return ids[0]
+
+
+def child_environment(domain: int, network: bool, run_id: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    if network:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    else:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    env[RUN_ID_ENV] = run_id
+    return env
+
+
+_PR_SET_PDEATHSIG = 1
+try:
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved before any fork
+except (OSError, AttributeError):  # not Linux
+    _prctl = None
+
+
+def _child_setup(parent_pid: int, death_signal: int) -> Callable[[], None]:
+    def setup() -> None:
+        # Runs in the child between fork and exec: no allocation-heavy work here.
+        if _prctl is not None:
+            _prctl(_PR_SET_PDEATHSIG, death_signal, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(1)
+    return setup
+
+
+def run_processes(run_id: str) -> list[int]:
+    """PIDs of live processes carrying ``RUN_ID_ENV=run_id`` (a /proc scan)."""
+    needle = f"{RUN_ID_ENV}={run_id}".encode()
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/environ", "rb") as f:
+                env = f.read()
+            with open(f"/proc/{entry}/stat", "rb") as f:
+                state = f.read().rsplit(b")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if needle in env.split(b"\0") and state != b"Z":
+            pids.append(int(entry))
+    return pids
+
+
+def vm_rss_kib(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:
+        return "(no log)"
+    return "\n".join(text.splitlines()[-lines:])
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+# --- the run -----------------------------------------------------------------------------------------
+
+class _Child:
+    def __init__(self, launch: NodeLaunch, proc: subprocess.Popen, log: Path) -> None:
+        self.launch, self.proc, self.log = launch, proc, log
+        self.stopping = False
+
+
+class Orchestrator:
+    """Runs a plan; ``run()`` returns a RunResult (see the module docstring)."""
+
+    def __init__(self, plan: RunPlan, options: RunOptions, log: Callable[[str], None] | None = None) -> None:
+        self.plan, self.opt = plan, options
+        self.out = Path(options.out)
+        self.say = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.children: list[_Child] = []
+        self.run_id = uuid.uuid4().hex
+        self.result = RunResult(EXIT_FAILED)
+        self._hurry = False
+        self._ros = None
+
+    # --- processes ------------------------------------------------------------------------
+    def _spawn_all(self, env: dict[str, str]) -> None:
+        me = os.getpid()
+        for n in self.plan.nodes:
+            exe = find_executable(n.package, n.executable)
+            if exe is None:
+                raise BadInput(f"executable {n.executable} of {n.package} not found next to {sys.executable}, "
+                               "in the ament index or on PATH (run `make setup`)")
+            log_path = self.out / "logs" / f"{n.name}.log"
+            cmd = [str(exe), "--ros-args", "-r", f"__ns:={n.namespace}", "-r", f"__node:={n.node_name}",
+                   "--params-file", str(self.out / "params" / f"{n.name}.yaml")]
+            death = signal.SIGTERM if n.role == "recorder" else signal.SIGKILL
+            with open(log_path, "wb") as log:
+                proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                        process_group=0, preexec_fn=_child_setup(me, int(death)), close_fds=True)
+            self.children.append(_Child(n, proc, log_path))
+
+    def _check_children(self) -> None:
+        for c in self.children:
+            code = c.proc.poll()
+            if code is not None and not c.stopping:
+                raise RunError(
+                    f"node {c.launch.name} ({c.launch.fqn}) died: {_describe_exit(code)}; last lines of {c.log}:\n"
+                    + _tail(c.log))
+
+    def _signal(self, c: _Child, sig: int) -> None:
+        c.stopping = True
+        if c.proc.poll() is None:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def _stop_group(self, children: list[_Child], grace_s: float) -> None:
+        for c in children:
+            self._signal(c, signal.SIGINT)
+        deadline = time.monotonic() + grace_s
+        for c in children:
+            while c.proc.poll() is None and time.monotonic() < deadline and not self._hurry:
+                time.sleep(0.02)
+            if c.proc.poll() is None:
+                self.say(f"{c.launch.name} did not stop within {grace_s:.0f} s of SIGINT: SIGKILL")
+                self._signal(c, signal.SIGKILL)
+                c.proc.wait()
+
+    def stop_all(self) -> None:
+        """Controllers, then plants, then the recorder; then make sure nothing is left."""
+        old = signal.getsignal(signal.SIGINT)
+
+        def hurry(signum: int, frame: Any) -> None:
+            self._hurry = True
+
+        if old is not None:
+            signal.signal(signal.SIGINT, hurry)
+        try:
+            g = self.opt.stop_timeout_s
+            self._stop_group([c for c in self.children if c.launch.role == "controller"], g)
+            self._stop_group([c for c in self.children if c.launch.role == "plant"], g)
+            self._stop_group([c for c in self.children if c.launch.role == "recorder"], 3 * g)
+        finally:
+            for c in self.children:
+                c.stopping = True
+                try:
+                    os.killpg(c.proc.pid, signal.SIGKILL)  # anything the node itself started
+                except (ProcessLookupError, PermissionError):
+                    pass
+                if c.proc.poll() is None:
+                    c.proc.wait()
+            if old is not None:
+                signal.signal(signal.SIGINT, old)
+
+    # --- ROS side --------------------------------------------------------------------------
+    def _start_ros(self, domain: int) -> None:
+        self._ros = GraphWatcher(self.plan, domain)
+
+    def _stop_ros(self) -> None:
+        if self._ros is not None:
+            self._ros.close()
+            self._ros = None
+
+    # --- main ------------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        plan, opt, res = self.plan, self.opt, self.result
+        sc = plan.scenario
+        domain = opt.domain_id if opt.domain_id is not None else pick_domain()
+        res.domain_id = domain
+        env = child_environment(domain, opt.network, self.run_id)
+        t0 = time.monotonic()
+        saved_env = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")}
+        old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+        started = False
+        try:
+            self.say(f"run {sc.name}: {len(plan.nodes)} processes, domain {domain}, "
+                     f"{'realtime' if plan.realtime else 'lockstep'}, logs in {self.out / 'logs'}")
+            self._spawn_all(env)  # before any DDS thread exists in this process (fork safety)
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+            if not opt.network:
+                os.environ.pop("ROS_STATIC_PEERS", None)
+            self._start_ros(domain)
+            ros = self._ros
+            # 3. connected graph
+            deadline = time.monotonic() + opt.timeout_s
+            while True:
+                self._check_children()
+                missing = ros.missing_links()
+                if not missing:
+                    break
+                if time.monotonic() > deadline:
+                    raise RunError(f"graph not connected after {opt.timeout_s:.0f} s; missing:\n  "
+                                   + "\n  ".join(missing[:30]) + ("\n  ..." if len(missing) > 30 else ""))
+                ros.spin(0.05)
+            res.timings["connect_s"] = time.monotonic() - t0
+            # 4. start and run
+            ros.start_plants(timeout_s=opt.timeout_s, check=self._check_children)
+            started = True
+            t_start = time.monotonic()
+            res.timings["startup_s"] = t_start - t0
+            self.say(f"graph connected in {res.timings['startup_s']:.2f} s: time starts")
+            self._run_loop(ros, t_start)
+            t_done = time.monotonic()
+            res.timings["stepping_s"] = t_done - t_start
+            res.timings["realtime_factor"] = (sc.steps * sc.control_period_s) / max(t_done - t_start, 1e-9)
+            for c in self.children:
+                rss = vm_rss_kib(c.proc.pid)
+                if rss is not None:
+                    res.rss_kib[c.launch.name] = rss
+            self._stop_ros()
+            self.stop_all()
+            res.timings["shutdown_s"] = time.monotonic() - t_done
+            self._check_exit_codes()
+            if opt.analyse:
+                self._analyse()
+            res.exit_code, res.reason = EXIT_OK, ""
+        except KeyboardInterrupt:
+            self.say("interrupted: stopping the nodes in order")
+            self._stop_ros()
+            self.stop_all()
+            res.exit_code, res.reason = EXIT_INTERRUPTED, "interrupted"
+        except BadInput as exc:
+            self._stop_ros()
+            self.stop_all()
+            res.exit_code, res.reason = EXIT_BAD_INPUT, str(exc)
+        except RunError as exc:
+            self._stop_ros()
+            self.stop_all()
+            res.exit_code, res.reason = EXIT_FAILED, str(exc)
+        finally:
+            self._stop_ros()
+            if self.children:
+                self.stop_all()
+            signal.signal(signal.SIGTERM, old_term)
+            for k, v in saved_env.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            res.timings["total_s"] = time.monotonic() - t0
+            self._write_run_json(started)
+        return res
+
+    def _run_loop(self, ros, t_start: float) -> None:
+        from .cli import Progress
+
+        sc = self.plan.scenario
+        steps = sc.steps
+        progress = Progress(f"run {sc.name}", sc.control_period_s) if self.opt.progress else None
+        last_done, last_change = -1, time.monotonic()
+        while True:
+            self._check_children()
+            ros.spin(0.05)
+            done = ros.steps_done()
+            now = time.monotonic()
+            if done != last_done:
+                if progress is not None:
+                    progress(done, steps)
+                last_done, last_change = done, now
+            if done >= steps:
+                return
+            if now - last_change > self.opt.timeout_s:
+                raise RunError(f"no progress for {self.opt.timeout_s:.0f} s at t = {done * sc.control_period_s:.1f} s: "
+                               + ros.describe_progress())
+
+    def _check_exit_codes(self) -> None:
+        bad = [c for c in self.children if c.proc.returncode not in (0, -signal.SIGINT)]
+        for c in bad:
+            self.say(f"warning: {c.launch.name} ended with {_describe_exit(c.proc.returncode)} after the run; "
+                     f"last lines of {c.log}:\n{_tail(c.log)}")
+        rec = next(c for c in self.children if c.launch.role == "recorder")
+        if rec.proc.returncode != 0:
+            raise RunError(f"recorder ended with {_describe_exit(rec.proc.returncode)}; last lines of {rec.log}:\n"
+                           + _tail(rec.log))
+
+    def _analyse(self) -> None:
+        from .bag.reader import open_bag
+        from .bag_timeseries import loop_timing, read_samples, timeseries_from_samples
+        from .cli import summary_table, write_analysis
+
+        sc = self.plan.scenario
+        reader = open_bag(self.out / "bag")
+        info = reader.topic_info()
+        self.result.bag_counts = {t: i.message_count for t, i in info.items()}
+        samples = read_samples(reader, sc)
+        table = timeseries_from_samples(samples, sc)
+        extra = {"loop_timing": loop_timing(samples, sc)} if self.plan.realtime else None
+        metrics = write_analysis(self.out, table, sc, sc.to_yaml(), extra)
+        self.result.metrics = metrics
+        print(summary_table(metrics))
+        print(f"wrote {self.out}/metrics.json, timeseries.csv, figures/, bag/, logs/; report: "
+              f"{(self.out / 'report.html').resolve()}")
+        lost = []
+        for topic, n in self.plan.expected_counts().items():
+            got = self.result.bag_counts.get(topic, 0)
+            if topic.endswith("/status"):
+                vid = topic.split("/")[1]
+                got = len(samples.vessels[vid].records)
+            if got != n:
+                lost.append(f"{topic}: {got} of {n}")
+        if samples.complete_steps() != sc.steps:
+            lost.append(f"complete steps: {samples.complete_steps()} of {sc.steps}")
+        if lost:
+            raise RunError("the bag misses messages: " + "; ".join(lost))
+
+    def _write_run_json(self, started: bool) -> None:
+        res = self.result
+        doc = {"exit_code": res.exit_code, "reason": res.reason, "domain_id": res.domain_id,
+               "mode": "realtime" if self.plan.realtime else "lockstep", "started": started,
+               "processes": len(self.plan.nodes), "cpu_count": os.cpu_count(),
+               "timings": res.timings, "rss_kib": res.rss_kib, "bag_counts": res.bag_counts}
+        try:
+            (self.out / "run.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+        except OSError:
+            pass
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+class GraphWatcher:
+    """This process's own ROS node: reads every node's status (matched counts, steps),
+    sees the graph, and calls the plants' ``~/start``. rclpy is imported here only."""
+
+    def __init__(self, plan: RunPlan, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+        from usv_formation_msgs_py import conversions as cv
+        from usv_formation_msgs_py import qos, services
+
+        self._cv, self._services = cv, services
+        self.plan = plan
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node("usv_formation_run", context=self.ctx, enable_rosout=False, start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.status: dict[str, dict[str, Any]] = {}
+        self.step: dict[str, int] = {}
+        self.levels: dict[str, tuple[int, str]] = {}
+        sc = plan.scenario
+        self.controllers = {v.id: f"{v.id}/controller" for v in sc.vessels}
+        for v in sc.vessels:
+            self.node.create_subscription(cv.DiagnosticArray, topics.status(v.id), self._on_status, qos.STATUS)
+        self.clients = {v.id: self.node.create_client(services.StartService, f"/{v.id}/{nc.NODE_PLANT}/start")
+                        for v in sc.vessels}
+
+    def _on_status(self, msg) -> None:
+        cv = self._cv
+        for s in msg.status:
+            values = {kv.key: cv.parse_status_value(kv.value) for kv in s.values}
+            self.status[s.name] = values
+            level = s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level)
+            self.levels[s.name] = (level, s.message)
+            if values.get("state") == "running" and "step" in values and s.name.endswith("/controller"):
+                self.step[s.name] = max(self.step.get(s.name, -1), int(values["step"]))
+
+    def spin(self, timeout_s: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    # --- connection ---------------------------------------------------------------------
+    def _unseen(self, link: Link, side: str) -> list[str]:
+        infos = (self.node.get_subscriptions_info_by_topic(link.topic) if side == "sub"
+                 else self.node.get_publishers_info_by_topic(link.topic))
+        seen = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}
+        want = link.subscribers if side == "sub" else link.publishers
+        return [n for n in want if n != ORCHESTRATOR and n not in seen]
+
+    def _need(self, out: list[str], link: Link, node: str, have: Any, need: int, side: str) -> None:
+        if isinstance(have, int) and have >= need:
+            return
+        unseen = self._unseen(link, side)
+        what = "subscribers" if side == "sub" else "publishers"
+        hint = f" (not discovered here: {', '.join(unseen)})" if unseen else ""
+        out.append(f"{link.topic}: {node} has {have if isinstance(have, int) else '?'} of {need} matched {what}{hint}")
+
+    def missing_links(self) -> list[str]:
+        """What keeps the graph from being connected, one line each (empty: connected)."""
+        out: list[str] = []
+        sc = self.plan.scenario
+        for v in sc.vessels:
+            plant = f"/{v.id}/{nc.NODE_PLANT}"
+            st = self.status.get(f"{v.id}/{nc.NODE_PLANT}")
+            if st is None:
+                out.append(f"{plant}: no status received yet (not up, or its status not matched with this process)")
+            else:
+                self._need(out, self.plan.link(topics.odom(v.id)), plant, st.get("odom_subscribers"),
+                           len(self.plan.link(topics.odom(v.id)).subscribers), "sub")
+                self._need(out, self.plan.link(topics.thrust(v.id)), plant, st.get("thrust_publishers"), 1, "pub")
+                self._need(out, self.plan.link(topics.disturbance(v.id)), plant, st.get("disturbance_subscribers"),
+                           1, "sub")
+                self._need(out, self.plan.link(topics.status(v.id)), plant, st.get("status_subscribers"), 2, "sub")
+                if v.id == sc.leader.id:
+                    self._need(out, self.plan.link(topics.CLOCK), plant, st.get("clock_subscribers"), 1, "sub")
+            ctrl = f"/{v.id}/{_ctrl_name(v.role)}"
+            cs = self.status.get(self.controllers[v.id])
+            if cs is None:
+                out.append(f"{ctrl}: no status received yet (not up, or its status not matched with this process)")
+                continue
+            for link in self.plan.links:
+                if ctrl in link.publishers:
+                    self._need(out, link, ctrl, cs.get(f"pub.{link.topic}"), len(link.subscribers), "sub")
+                if ctrl in link.subscribers:
+                    self._need(out, link, ctrl, cs.get(f"sub.{link.topic}"), 1, "pub")
+        return out
+
+    def start_plants(self, timeout_s: float, check: Callable[[], None]) -> None:
+        """``~/start`` on every plant, sent back to back so realtime plants tick in phase."""
+        deadline = time.monotonic() + timeout_s
+        while not all(c.service_is_ready() for c in self.clients.values()):
+            check()
+            if time.monotonic() > deadline:
+                late = [f"/{vid}/{nc.NODE_PLANT}/start" for vid, c in self.clients.items() if not c.service_is_ready()]
+                raise RunError(f"start services not available after {timeout_s:.0f} s: {', '.join(late)}")
+            self.spin(0.02)
+        futures = {vid: c.call_async(self._services.StartService.Request()) for vid, c in self.clients.items()}
+        while not all(f.done() for f in futures.values()):
+            check()
+            if time.monotonic() > deadline:
+                raise RunError("plants did not answer ~/start in time: "
+                               + ", ".join(v for v, f in futures.items() if not f.done()))
+            self.spin(0.02)
+        refused = {v: f.result().message for v, f in futures.items() if not f.result().success}
+        if refused:
+            raise RunError(f"plants refused ~/start: {refused}")
+
+    # --- progress -----------------------------------------------------------------------
+    def steps_done(self) -> int:
+        """Steps every controller has answered (min over vessels of last step + 1)."""
+        return min(self.step.get(name, -1) + 1 for name in self.controllers.values())
+
+    def describe_progress(self) -> str:
+        parts = []
+        for vid, name in self.controllers.items():
+            level, message = self.levels.get(name, (0, "no status"))
+            parts.append(f"{name} at step {self.step.get(name, -1)} ({message})")
+            plant = self.status.get(f"{vid}/{nc.NODE_PLANT}")
+            if plant:
+                parts.append(f"{vid}/plant {plant.get('state')} at step {plant.get('step')}")
+        return "; ".join(parts)
+
+    def close(self) -> None:
+        import rclpy
+
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.ctx)
+
+
+def prepare_output(out: Path) -> None:
+    """Refuse an output directory that already holds a bag (exit 2 before anything starts)."""
+    bag = out / "bag"
+    if bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+        raise BadInput(f"{bag} already exists: choose a new --out directory or remove it")
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out {out} is not a directory")
+
+
+def run_scenario(scenario: Scenario, options: RunOptions) -> RunResult:
+    """Plan, write, run and analyse (the ``usv-formation run`` command without argument parsing)."""
+    out = Path(options.out)
+    try:
+        prepare_output(out)
+        if options.domain_id is not None and not 0 <= options.domain_id <= 232:
+            raise BadInput(f"--domain-id {options.domain_id} is outside 0..232")
+        if not options.timeout_s > 0:
+            raise BadInput("--timeout-s must be positive")
+        for n in ("plant_node", "leader_node", "follower_node", "recorder_node"):
+            pkg = "usv_plant_sim" if n == "plant_node" else "usv_formation_control"
+            if find_executable(pkg, n) is None:
+                raise BadInput(f"executable {n} not found (run `make setup`)")
+    except BadInput as exc:
+        return RunResult(EXIT_BAD_INPUT, str(exc))
+    plan = plan_run(scenario, out, options.realtime)
+    out.mkdir(parents=True, exist_ok=True)
+    write_plan(plan, out)
+    return Orchestrator(plan, options).run()
