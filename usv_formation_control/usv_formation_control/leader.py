@@ -88,8 +88,7 @@ class LeaderController:
         which the offset L_j turns into tens of m/s^2 of follower reference."""
         rot = rotation(state[2])
         vel = rot @ state[3:5]
-        _, _, ddp, dddp = self.curve.derivatives(self.k * self.h)
-        _, dp, _, _ = self.curve.derivatives(self.k * self.h)
+        _, dp, ddp, dddp = self.curve.derivatives(self.k * self.h)
         r_dot = curve_yaw_acceleration(dp, ddp, dddp)
         return np.array([state[0], state[1], state[2], vel[0], vel[1], state[5], ddp[0], ddp[1], r_dot])
 
