@@ -54,6 +54,13 @@ def measured_state(state: np.ndarray) -> np.ndarray:
     return out
 
 
+def received_frame(frame: np.ndarray) -> np.ndarray:
+    """The formation frame as followers receive it: heading through the quaternion."""
+    out = np.array(frame, dtype=float)
+    out[2] = measured_heading(float(out[2]))
+    return out
+
+
 def metric_settings(scenario: Scenario) -> MetricSettings:
     lim = scenario.limits
     return MetricSettings(
@@ -88,11 +95,12 @@ class FormationSimulation:
             states = {vid: measured_state(p.state) for vid, p in self.plants.items()}
             disturbance = {vid: p.disturbance_now() for vid, p in self.plants.items()}
             lead = self.leader.step(states[leader_id])
+            frame = received_frame(lead.frame)
             commands = {leader_id: lead.control.tau}
             records = {leader_id: StepRecord.from_output(lead.control, lead.source)}
             for v in sc.followers:
                 neighbours = [s for vid, s in states.items() if vid != v.id]
-                out = self.followers[v.id].step(states[v.id], lead.frame, neighbours)
+                out = self.followers[v.id].step(states[v.id], frame, neighbours)
                 commands[v.id] = out.control.tau
                 records[v.id] = StepRecord.from_output(out.control, lead.source)
             for v in sc.vessels:
