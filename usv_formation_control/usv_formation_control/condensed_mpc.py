@@ -188,6 +188,10 @@ class TerminalWeightTracker:
     under a rotation T(dpsi) of the position error, so P^(psi) = T P^(psi0) T'.
     Where (A~, B~) is not stabilisable (a vessel at rest cannot move sideways) or A_N
     is not Schur stable, the terminal weight falls back to kappa C~'QC~.
+
+    The rotation T is kept between calls (only its 2x2 block changes), and the
+    weights of a refresh are built without temporaries; the products are the same
+    matrix products in the same order, so the numbers do not depend on that.
     """
 
     def __init__(self, riccati_iterations: int = 2, refresh_steps: int = 5,
@@ -200,6 +204,7 @@ class TerminalWeightTracker:
         self._heading = 0.0
         self._age = 0
         self.fallbacks = 0
+        self._t: np.ndarray | None = None
 
     def update(self, at: np.ndarray, bt: np.ndarray, q_state: np.ndarray, r: np.ndarray, kappa: float,
                heading: float = 0.0) -> np.ndarray:
@@ -207,9 +212,12 @@ class TerminalWeightTracker:
         linearisation point's psi [rad] (position errors are its first two states)."""
         if self._weight is not None and self._age < self.refresh_steps:
             self._age += 1
-            c, s = math.cos(heading - self._heading), math.sin(heading - self._heading)
-            t = np.eye(at.shape[0])
-            t[:2, :2] = [[c, -s], [s, c]]
+            d = heading - self._heading
+            c, s = math.cos(d), math.sin(d)
+            t = self._t
+            if t is None or t.shape[0] != at.shape[0]:
+                t = self._t = np.eye(at.shape[0])
+            t[0, 0], t[0, 1], t[1, 0], t[1, 1] = c, -s, s, c
             return t @ self._weight @ t.T
         self._age = 1
         self._heading = heading
@@ -230,12 +238,13 @@ class TerminalWeightTracker:
             except (np.linalg.LinAlgError, ValueError):
                 p = None
         else:
+            at_t, bt_t = at.T, bt.T
             for _ in range(self.riccati_iterations):
                 pb = p @ bt
-                p = at.T @ p @ at - (at.T @ pb) @ _solve_small(r + bt.T @ pb, pb.T @ at) + q_lqr
+                p = at_t @ p @ at - (at_t @ pb) @ _solve_small(r + bt_t @ pb, pb.T @ at) + q_lqr
                 p = 0.5 * (p + p.T)
         weight = None
-        if p is not None and np.all(np.isfinite(p)):
+        if p is not None and np.isfinite(p).all():
             k = -_solve_small(r + bt.T @ p @ bt, bt.T @ p @ at)
             weight = stein_doubling(at + bt @ k, kappa * (q_aug + k.T @ r @ k))
         if weight is None:
@@ -260,22 +269,50 @@ class CondensedMPC:
     """Builds the QP of eq. 21-22 for one LTV linearisation; any (nx, nu).
 
     The cumulative-sum matrix M and the constraint matrix are fixed and built once;
-    ``build`` fills H, g and the bound vectors of a reused QPProblem.
+    ``build`` fills H, g and the bound vectors of a reused QPProblem. Every work array
+    of ``build`` (the recursion, Theta, Q'Theta, Theta'Q'Theta) and the views into
+    them are allocated here, so that a build is a fixed sequence of BLAS products
+    and in-place element-wise operations (numpy's per-call overhead dominates at
+    these sizes, not the arithmetic).
     """
 
     def __init__(self, nx: int, nu: int, horizon: HorizonConfig) -> None:
         if not (1 <= horizon.control <= horizon.prediction):
             raise ValueError(f"need 1 <= Nc <= Np, got Nc={horizon.control}, Np={horizon.prediction}")
         self.nx, self.nu, self.horizon = nx, nu, horizon
-        nc = horizon.control
+        np_, nc = horizon.prediction, horizon.control
+        nxi, w = nx + nu, nu + 1
         self.cumsum = np.kron(np.tril(np.ones((nc, nc))), np.eye(nu))
-        self._theta_index = _toeplitz_index(nx + nu, nu, horizon.prediction, nc)
-        self._qdiag = np.zeros((horizon.prediction, nx + nu))
+        self._theta_index = _toeplitz_index(nxi, nu, np_, nc)
+        self._qdiag = np.zeros((np_, nxi))
+        self._qcol = self._qdiag.reshape(-1, 1)
         # Recursion workspace with one trailing zero for the Theta gather.
-        self._seq_flat = np.zeros((nx + nu) * horizon.prediction * (nu + 1) + 1)
-        self._seq = self._seq_flat[:-1].reshape(nx + nu, horizon.prediction, nu + 1)
+        self._seq_flat = np.zeros(nxi * np_ * w + 1)
+        self._seq = self._seq_flat[:-1].reshape(nxi, np_, w)
+        self._seq_g0 = self._seq[:, 0, :nu]
+        self._seq_x0 = self._seq[:, 0, nu]
+        self._seq_free = self._seq[:, :, nu].T
+        # _power_sequence's doubling steps as (source, destination, square afterwards) views.
+        flat = self._seq.reshape(nxi, np_ * w)
+        self._doubling: list[tuple[np.ndarray, np.ndarray, bool]] = []
+        m = 1
+        while m < np_:
+            count = min(m, np_ - m)
+            self._doubling.append((flat[:, :count * w], flat[:, m * w:(m + count) * w], m + count < np_))
+            m += count
+        self._theta = np.empty((np_ * nxi, nc * nu))
+        self._theta_t = self._theta.T
+        self._theta_last = self._theta[-nxi:]
+        self._qtheta = np.empty_like(self._theta)
+        self._qtheta_t = self._qtheta.T
+        self._qtheta_last = self._qtheta[-nxi:]
+        self._free = np.empty((np_, nxi))
+        self._free_flat = self._free.reshape(-1)
+        self._hess = np.empty((nc * nu, nc * nu))
+        self._hess_t = self._hess.T
         self._r_key: bytes = b""
         self._r_big = np.zeros((nc * nu, nc * nu))
+        self._tiles: dict[tuple[float, ...], np.ndarray] = {}
         self._qp = QPProblem(H=np.zeros((nc * nu, nc * nu)), g=np.zeros(nc * nu), A=self.cumsum.copy(),
                              lbA=np.zeros(nc * nu), ubA=np.zeros(nc * nu),
                              lb=np.zeros(nc * nu), ub=np.zeros(nc * nu))
@@ -290,26 +327,30 @@ class CondensedMPC:
 
         Same matrices as ``prediction_matrices``, computed with one recursion on
         [G_j, A~^(j+1) xi] (the free response Psi xi is all the QP needs) and a
-        precomputed gather for the block-Toeplitz Theta.
+        precomputed gather for the block-Toeplitz Theta. The returned QPProblem is
+        reused by the next build (H and g are new arrays each time).
         """
-        hz = self.horizon
-        np_, nc, nx, nu = hz.prediction, hz.control, self.nx, self.nu
-        nxi = nx + nu
-        seq = self._seq
-        seq[:, 0, :nu] = bt
-        seq[:, 0, nu] = at @ xi
-        _power_sequence(at, seq[:, :, :])
-        theta = self._seq_flat[self._theta_index]
-        free = seq[:, :, nu].T.ravel()
+        self._seq_g0[...] = bt
+        self._seq_x0[...] = at @ xi
+        # _power_sequence with precomputed views: block m:2m = A~^m block 0:m.
+        power = at
+        for src, dst, square in self._doubling:
+            dst[...] = power @ src
+            if square:
+                power = power @ power
+        theta, qtheta = self._theta, self._qtheta
+        np.take(self._seq_flat, self._theta_index, out=theta)
+        self._free[...] = self._seq_free
         # Q' Theta: Q' = diag(C~'QC~, ..., P^) is diagonal but for its last block.
-        self._qdiag[:, :nx] = q_state
-        qtheta = theta * self._qdiag.reshape(-1, 1)
-        qtheta[-nxi:] = p_terminal @ theta[-nxi:]
-        hess = theta.T @ qtheta
+        self._qdiag[:, :self.nx] = q_state
+        np.multiply(theta, self._qcol, out=qtheta)
+        self._qtheta_last[...] = p_terminal @ self._theta_last
+        hess = self._hess
+        np.matmul(self._theta_t, qtheta, out=hess)
         hess += self._r_block(r)
         qp = self._qp
-        qp.H = hess + hess.T  # = 2 (Theta' Q' Theta + R), symmetrised
-        qp.g = 2.0 * (qtheta.T @ free)
+        qp.H = hess + self._hess_t  # = 2 (Theta' Q' Theta + R), symmetrised
+        qp.g = 2.0 * (self._qtheta_t @ self._free_flat)
         qp.lb = self._tile(bounds.du_min)
         qp.ub = self._tile(bounds.du_max)
         qp.lbA = self._tile(bounds.u_min - u_prev)
@@ -317,9 +358,17 @@ class CondensedMPC:
         return qp
 
     def _tile(self, v: np.ndarray) -> np.ndarray:
-        out = np.empty((self.horizon.control, self.nu))
-        out[:] = v
-        return out.reshape(-1)
+        """v repeated Nc times; the arrays are cached by value (increment bounds rarely change)."""
+        key = tuple(v.tolist())
+        out = self._tiles.get(key)
+        if out is None:
+            if len(self._tiles) > 64:
+                self._tiles.clear()
+            out = np.empty((self.horizon.control, self.nu))
+            out[:] = v
+            out = self._tiles[key] = out.reshape(-1)
+            out.flags.writeable = False
+        return out
 
     def _r_block(self, r: np.ndarray) -> np.ndarray:
         key = r.tobytes()

@@ -28,15 +28,14 @@ state one consistent motion. Both are selectable.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from usv_plant_sim.plant import ThrustLimits
 from usv_plant_sim.vessel_model import (
-    NU, NX, NX_VIRTUAL, VesselParams, inverse_dynamics, jacobians, virtual_dynamics,
-    virtual_jacobians, wrap_angle)
+    NU, NX, NX_VIRTUAL, VesselParams, augmented_buffers, discrete_augmented_jacobians,
+    discrete_augmented_virtual_jacobians, inverse_dynamics, virtual_dynamics, wrap_angle)
 
 from .adaptive_weights import adaptive_state_weights
 from .condensed_mpc import CondensedMPC, HorizonConfig, InputBounds, TerminalWeightTracker, augment, discretize
@@ -167,17 +166,26 @@ class _MPCStage:
         self.solver = make_solver(solver)
         self.plan: np.ndarray | None = None
         self.terminal = TerminalWeightTracker()
+        # A~, B~ of the current linearisation, rewritten in place every step.
+        self.at, self.bt = augmented_buffers(nx, NU)
 
     def solve(self, a: np.ndarray, b: np.ndarray, xi: np.ndarray, q: np.ndarray, r: np.ndarray, kappa: float,
               u_prev: np.ndarray, bounds: InputBounds, heading: float) -> tuple[np.ndarray, QPSolution]:
-        h = self.mpc.horizon.period
-        at, bt = augment(*discretize(a, b, h))
+        """First increment dU(k) for the continuous linearisation (a, b) (eq. 11-22)."""
+        at, bt = augment(*discretize(a, b, self.mpc.horizon.period))
+        return self.solve_augmented(at, bt, xi, q, r, kappa, u_prev, bounds, heading)
+
+    def solve_augmented(self, at: np.ndarray, bt: np.ndarray, xi: np.ndarray, q: np.ndarray, r: np.ndarray,
+                        kappa: float, u_prev: np.ndarray, bounds: InputBounds,
+                        heading: float) -> tuple[np.ndarray, QPSolution]:
+        """``solve`` for the discrete augmented model (A~, B~) of eq. 14."""
         p_terminal = self.terminal.update(at, bt, q, r, kappa, heading)
         qp = self.mpc.build(at, bt, xi, q, r, p_terminal, u_prev, bounds)
         sol = self.solver.solve(qp)
-        if sol.ok and np.all(np.isfinite(sol.z)):
-            self.plan = sol.z.copy()
-            return sol.z[:NU].copy(), sol
+        z = sol.z
+        if sol.ok and np.isfinite(z).all():
+            self.plan = z.copy()
+            return z[:NU].copy(), sol
         # Shifted previous plan (clipped to this step's bounds), else hold.
         if self.plan is not None:
             du = self.plan[NU:2 * NU].copy()
@@ -187,11 +195,38 @@ class _MPCStage:
         return np.clip(du, bounds.du_min, bounds.du_max), sol
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float (numpy's rule: NaN stays NaN, max then min)."""
+    if x != x:
+        return x
+    x = x if x > lo else lo
+    return x if x < hi else hi
+
+
 class DualMPC:
     """Controller of one vessel: ``step(state, reference) -> ControlOutput``.
 
     ``state`` is the measured [x, y, psi, u, v, r]; ``reference`` the desired state and
     thrust at the same t_k (eq. 4 for the leader, eq. 5/32 for followers).
+
+    ``virtual_needed`` (default True) says whether anybody uses the virtual USV once
+    this vessel has switched to its desired state (eq. 33, mode 1). The vessel's own
+    control does not: after the switch the virtual USV only matters to a consumer of
+    it, i.e. the leader's virtual leader frame (eq. 32) until the eq. 34 switch. The
+    owner sets it False when nobody does (a follower: from the start; the leader:
+    once ``LeaderController.source`` is 1). While it is False and the mode is 1,
+    controller 1 is neither solved nor integrated, and what is reported is defined as
+    follows: ``ControlOutput.virtual_state`` / ``virtual_input`` are the reference's
+    [x_d, y_d, psi_d, v_d] / [u_d, r_d] at t_k (the point the virtual USV had converged
+    to, within delta, at the switch), and ``iterations``, ``solve_ms``, ``solver_ok``
+    and ``status`` are those of controller 2 alone. Nothing that controller 2 or the
+    applied thrust depends on changes.
+
+    Numerics: the step works on Python floats where numpy's per-call cost exceeds
+    the arithmetic (2- to 6-vectors) and keeps numpy/BLAS for the matrix products;
+    each value is computed with the same operations in the same order as the
+    array formulation (``virtual_jacobians``/``jacobians`` + ``discretize``/``augment``,
+    ``virtual_dynamics`` RK4, ``np.clip``), so the results are bit-for-bit those.
     """
 
     def __init__(self, params: VesselParams, config: DualMPCConfig, state0: np.ndarray) -> None:
@@ -211,6 +246,15 @@ class DualMPC:
         self.tau_applied = np.zeros(NU)
         self.k = 0
         self.failures = 0
+        self.virtual_needed = True
+        # Per-step constants of the configuration, as the arrays the MPC stages take.
+        v, dyn = config.virtual, config.dynamic
+        self._q1, self._r1 = np.asarray(v.q), np.diag(v.r)
+        self._q2, self._r2 = np.asarray(dyn.q), np.diag(dyn.r)
+        self._du_max = np.asarray(config.du_max)
+        self._du_bounds = (-self._du_max, self._du_max)
+        self._virtual_du = (np.array([-v.du_max, -v.dr_max]), np.array([v.du_max, v.dr_max]))
+        self._no_compensation = np.zeros(NU)
 
     # -- controller 1 ------------------------------------------------------------------
     def followable_yaw_rate(self, u: float) -> float:
@@ -232,35 +276,57 @@ class DualMPC:
     def _virtual_bounds(self) -> InputBounds:
         v = self.config.virtual
         r_lim = max(self.followable_yaw_rate(float(self.virtual_input[0])), abs(float(self.virtual_input[1])))
-        return InputBounds(np.array([v.u_min, -r_lim]), np.array([v.u_max, r_lim]),
-                           np.array([-v.du_max, -v.dr_max]), np.array([v.du_max, v.dr_max]))
+        return InputBounds(np.array([v.u_min, -r_lim]), np.array([v.u_max, r_lim]), *self._virtual_du)
 
     def _step_virtual(self, ref: ReferencePoint) -> QPSolution:
+        """Controller 1 (eq. 7-22): the virtual USV's new input [u, r] (not yet integrated)."""
         v = self.config.virtual
-        xd, ud = ref.virtual_state, ref.virtual_input
-        err = self.virtual - xd
-        err[2] = wrap_angle(err[2])
-        a, b = virtual_jacobians(self.params, xd, ud)
-        xi = np.concatenate([err, self.virtual_input - ud])
+        xd = ref.virtual_state
+        x0, x1, x2, x3 = self.virtual.tolist()
+        u0, r0 = self.virtual_input.tolist()
+        d0, d1, d2, d3 = xd.tolist()
+        ud0, rd0 = float(ref.state[3]), float(ref.state[5])
+        stage = self.controller1
+        discrete_augmented_virtual_jacobians(self.params, xd, ref.virtual_input, self.h, stage.at, stage.bt)
+        xi = np.array([x0 - d0, x1 - d1, wrap_angle(x2 - d2), x3 - d3, u0 - ud0, r0 - rd0])
         bounds = self._virtual_bounds()
-        du, sol = self.controller1.solve(a, b, xi, np.asarray(v.q), np.diag(v.r), v.kappa, self.virtual_input, bounds,
-                                         float(xd[2]))
+        du, sol = stage.solve_augmented(stage.at, stage.bt, xi, self._q1, self._r1, v.kappa, self.virtual_input,
+                                        bounds, d2)
         self._virtual_input_prev = self.virtual_input.copy()
-        self.virtual_input = np.clip(self.virtual_input + du, bounds.u_min, bounds.u_max)
+        du0, du1 = du.tolist()
+        lo, hi = bounds.u_min.tolist(), bounds.u_max.tolist()
+        self.virtual_input = np.array([_clip(u0 + du0, lo[0], hi[0]), _clip(r0 + du1, lo[1], hi[1])])
         return sol
 
     def _propagate_virtual(self) -> None:
-        """RK4 of eq. 7 over one period with the input held."""
-        p, x, inp, h = self.params, self.virtual, self.virtual_input, self.h
+        """RK4 of eq. 7 over one period with the input held (``virtual_dynamics``, on floats)."""
+        p, h = self.params, self.h
+        # v' = (-m11/m22) u r - (d22/m22) v, grouped as in virtual_dynamics.
+        b_ur, c_v = -p.m11 / p.m22, p.d22 / p.m22
+        u, r = self.virtual_input.tolist()
+        x, y, psi, v = self.virtual.tolist()
         n = 4
         dt = h / n
+        half, sixth = 0.5 * dt, dt / 6.0
+        cos, sin = math.cos, math.sin
+        k1p = k2p = k3p = k4p = r
         for _ in range(n):
-            k1 = virtual_dynamics(p, x, inp)
-            k2 = virtual_dynamics(p, x + 0.5 * dt * k1, inp)
-            k3 = virtual_dynamics(p, x + 0.5 * dt * k2, inp)
-            k4 = virtual_dynamics(p, x + dt * k3, inp)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.virtual = x
+            c, s = cos(psi), sin(psi)
+            k1x, k1y, k1v = u * c - v * s, u * s + v * c, b_ur * u * r - c_v * v
+            ps, vs = psi + half * k1p, v + half * k1v
+            c, s = cos(ps), sin(ps)
+            k2x, k2y, k2v = u * c - vs * s, u * s + vs * c, b_ur * u * r - c_v * vs
+            ps, vs = psi + half * k2p, v + half * k2v
+            c, s = cos(ps), sin(ps)
+            k3x, k3y, k3v = u * c - vs * s, u * s + vs * c, b_ur * u * r - c_v * vs
+            ps, vs = psi + dt * k3p, v + dt * k3v
+            c, s = cos(ps), sin(ps)
+            k4x, k4y, k4v = u * c - vs * s, u * s + vs * c, b_ur * u * r - c_v * vs
+            x = x + sixth * (k1x + 2 * k2x + 2 * k3x + k4x)
+            y = y + sixth * (k1y + 2 * k2y + 2 * k3y + k4y)
+            psi = psi + sixth * (k1p + 2 * k2p + 2 * k3p + k4p)
+            v = v + sixth * (k1v + 2 * k2v + 2 * k3v + k4v)
+        self.virtual = np.array([x, y, psi, v])
 
     def virtual_error_norm(self, ref: ReferencePoint) -> float:
         err = self.virtual - ref.virtual_state
@@ -285,12 +351,18 @@ class DualMPC:
         displaces the position controller 2 tracks this step; the virtual USV and the
         mode switch keep following ``ref``."""
         cfg = self.config
-        t0 = time.perf_counter()
         state = np.asarray(state, dtype=float)
         d_hat = self.observer.step(state[3:], self.tau_applied) if cfg.use_observer else np.zeros(3)
-        virtual_now = self.virtual.copy()
+        virtual_now = self.virtual
 
-        sol1 = self._step_virtual(ref)
+        skip_virtual = self.mode == 1 and not self.virtual_needed
+        if skip_virtual:
+            sol1 = None
+            virtual_now = ref.virtual_state
+            self._virtual_input_prev = self.virtual_input
+            self.virtual_input = ref.virtual_input
+        else:
+            sol1 = self._step_virtual(ref)
         virtual_input_now = self.virtual_input.copy()
         # Judgment #1 (eq. 33), latched.
         if self.mode == 0:
@@ -298,45 +370,72 @@ class DualMPC:
             if self.virtual_error_norm(ref) < cfg.switch.delta and close:
                 self.mode = 1
         if self.mode == 0:
-            self.virtual = virtual_now  # target at t_k uses the virtual's pose at t_k
             target, thrust_ref = self._virtual_target(ref)
         else:
             target, thrust_ref = ref.state, ref.thrust
-        self._propagate_virtual_from(virtual_now)
+        if skip_virtual:
+            self.virtual = virtual_now
+        else:
+            self._propagate_virtual()
         if target_offset is not None:
             target = np.array(target, dtype=float)
             target[:2] += target_offset
 
         # Controller 2 (eq. 3), linearised at the tracked point (eq. 10).
-        err = state - target
-        err[2] = wrap_angle(err[2])
-        q = np.asarray(cfg.dynamic.q)
+        e0, e1, e2, e3, e4, e5 = (state - target).tolist()
+        err = np.array([e0, e1, wrap_angle(e2), e3, e4, e5])
+        q = self._q2
         if cfg.dynamic.adaptive_weights:
             q = q * adaptive_state_weights(err)
-        a, b = jacobians(self.params, target)
-        comp = self.observer.compensation() if cfg.use_observer else np.zeros(NU)
-        du_max = np.asarray(cfg.du_max)
+        stage = self.controller2
+        discrete_augmented_jacobians(self.params, target, self.h, stage.at, stage.bt)
         lim = cfg.limits
-        bounds = InputBounds(lim.lower - comp, lim.upper - comp, -du_max, du_max)
-        xi = np.concatenate([err, self.u_mpc - thrust_ref])
-        du, sol2 = self.controller2.solve(a, b, xi, q, np.diag(cfg.dynamic.r), cfg.dynamic.kappa, self.u_mpc, bounds,
+        if cfg.use_observer:
+            comp = self.observer.compensation()
+            c0, c1 = comp.tolist()
+        else:
+            comp, c0, c1 = self._no_compensation, 0.0, 0.0
+        bounds = InputBounds(np.array([lim.tau_u_min - c0, lim.tau_r_min - c1]),
+                             np.array([lim.tau_u_max - c0, lim.tau_r_max - c1]), *self._du_bounds)
+        um0, um1 = self.u_mpc.tolist()
+        tr0, tr1 = thrust_ref.tolist()
+        xi = np.array([e0, e1, err[2], e3, e4, e5, um0 - tr0, um1 - tr1])
+        du, sol2 = stage.solve_augmented(stage.at, stage.bt, xi, q, self._r2, cfg.dynamic.kappa, self.u_mpc, bounds,
                                          float(target[2]))
         # Applied command: compensation included, within thrust and increment limits.
-        lo = np.maximum(lim.lower, self.tau_applied - du_max)
-        hi = np.minimum(lim.upper, self.tau_applied + du_max)
-        tau = np.clip(self.u_mpc + du + comp, lo, hi)
-        self.u_mpc = tau - comp
+        du0, du1 = du.tolist()
+        ta0, ta1 = self.tau_applied.tolist()
+        dm0, dm1 = cfg.du_max
+        lo0, lo1 = _max(lim.tau_u_min, ta0 - dm0), _max(lim.tau_r_min, ta1 - dm1)
+        hi0, hi1 = _min(lim.tau_u_max, ta0 + dm0), _min(lim.tau_r_max, ta1 + dm1)
+        t0_, t1_ = _clip(um0 + du0 + c0, lo0, hi0), _clip(um1 + du1 + c1, lo1, hi1)
+        tau = np.array([t0_, t1_])
+        self.u_mpc = np.array([t0_ - c0, t1_ - c1])
         self.tau_applied = tau
-        ok = sol1.ok and sol2.ok
+        if sol1 is None:
+            ok = sol2.ok
+            solve_ms, iterations, status = sol2.solve_time_s * 1e3, sol2.iterations, sol2.status
+        else:
+            ok = sol1.ok and sol2.ok
+            solve_ms = (sol1.solve_time_s + sol2.solve_time_s) * 1e3
+            iterations, status = sol1.iterations + sol2.iterations, f"{sol1.status}/{sol2.status}"
         self.failures += 0 if ok else 1
         self.k += 1
         return ControlOutput(
             tau=tau.copy(), mode=self.mode, virtual_state=virtual_now, virtual_input=virtual_input_now,
-            tracked=np.asarray(target, dtype=float).copy(), d_hat=d_hat,
-            solve_ms=(sol1.solve_time_s + sol2.solve_time_s) * 1e3,
-            iterations=sol1.iterations + sol2.iterations, solver_ok=ok,
-            status="solved" if ok else f"{sol1.status}/{sol2.status}")
+            tracked=np.array(target, dtype=float), d_hat=d_hat, solve_ms=solve_ms,
+            iterations=iterations, solver_ok=ok, status="solved" if ok else status)
 
     def _propagate_virtual_from(self, start: np.ndarray) -> None:
         self.virtual = start
         self._propagate_virtual()
+
+
+def _max(a: float, b: float) -> float:
+    """np.maximum of two floats (the first if not smaller, NaN propagates)."""
+    return a if (a >= b or a != a) else b
+
+
+def _min(a: float, b: float) -> float:
+    """np.minimum of two floats (the first if not larger, NaN propagates)."""
+    return a if (a <= b or a != a) else b

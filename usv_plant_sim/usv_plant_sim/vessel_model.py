@@ -29,6 +29,7 @@ STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 INPUT_NAMES = ("tau_u", "tau_r")
 NX = 6
 NU = 2
+_TWO_PI = 2.0 * math.pi
 
 
 class ModelParameterError(ValueError):
@@ -80,6 +81,10 @@ def rotation(psi: float) -> np.ndarray:
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle to (-pi, pi] (notes §9: every heading error is wrapped)."""
+    if isinstance(angle, float):
+        # Python's float % is numpy's np.mod for doubles (fmod, then the divisor's sign).
+        wrapped_f = (angle + math.pi) % _TWO_PI - math.pi
+        return wrapped_f + _TWO_PI if wrapped_f <= -math.pi else wrapped_f
     wrapped = np.mod(np.asarray(angle) + math.pi, 2.0 * math.pi) - math.pi
     wrapped = np.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
@@ -171,3 +176,74 @@ def virtual_jacobians(p: VesselParams, state: np.ndarray, inp: np.ndarray) -> tu
     b[2, 1] = 1.0
     b[3, 0], b[3, 1] = -p.m11 / p.m22 * r, -p.m11 / p.m22 * u
     return a, b
+
+
+# --- Discrete augmented models for the condensed MPC (eq. 12-14) ----------------------
+# The controller needs A~ = [[I + h A, h B], [0, I]] and B~ = [[h B], [I]] of the
+# linearisation every step. Filling them entry by entry costs a fraction of building
+# ``jacobians`` and then ``discretize`` / ``augment`` with array operations, and gives
+# the same numbers: each entry is computed with the same operations in the same order
+# (I + h A as 1 + h a on the diagonal and 0 + h a elsewhere).
+
+
+def discrete_augmented_jacobians(p: VesselParams, state: np.ndarray, h: float,
+                                 at: np.ndarray, bt: np.ndarray) -> None:
+    """Write A~ (8x8) and B~ (8x2) of eq. 14 for ``jacobians(p, state)`` discretised with
+    period h [s] (eq. 12-13) into ``at`` and ``bt`` in place.
+
+    ``at`` and ``bt`` must hold the structural entries already (zeros and the ones of
+    the identities), as made by ``augmented_buffers(NX, NU)`` or left by a previous
+    call; every other entry is written.
+    """
+    _, _, psi, u, v, r = state
+    c, s = math.cos(psi), math.sin(psi)
+    m11, m22, m33 = p.m11, p.m22, p.m33
+    at[0, 2] = 0.0 + h * (-u * s - v * c)
+    at[0, 3] = 0.0 + h * c
+    at[0, 4] = 0.0 + h * -s
+    at[1, 2] = 0.0 + h * (u * c - v * s)
+    at[1, 3] = 0.0 + h * s
+    at[1, 4] = 0.0 + h * c
+    at[2, 5] = 0.0 + h * 1.0
+    at[3, 3] = 1.0 + h * (-p.d11 / m11)
+    at[3, 4] = 0.0 + h * (m22 * r / m11)
+    at[3, 5] = 0.0 + h * (m22 * v / m11)
+    at[4, 3] = 0.0 + h * (-m11 * r / m22)
+    at[4, 4] = 1.0 + h * (-p.d22 / m22)
+    at[4, 5] = 0.0 + h * (-m11 * u / m22)
+    k = (m11 - m22) / m33
+    at[5, 3] = 0.0 + h * (k * v)
+    at[5, 4] = 0.0 + h * (k * u)
+    at[5, 5] = 1.0 + h * (-p.d33 / m33)
+    b_u, b_r = h * (1.0 / m11), h * (1.0 / m33)
+    at[3, 6] = bt[3, 0] = b_u
+    at[5, 7] = bt[5, 1] = b_r
+
+
+def discrete_augmented_virtual_jacobians(p: VesselParams, state: np.ndarray, inp: np.ndarray, h: float,
+                                         at: np.ndarray, bt: np.ndarray) -> None:
+    """Write A~ (6x6) and B~ (6x2) of eq. 14 for ``virtual_jacobians(p, state, inp)``
+    discretised with period h [s] into ``at`` and ``bt`` in place (structure as for
+    ``discrete_augmented_jacobians``, from ``augmented_buffers(NX_VIRTUAL, NU)``)."""
+    _, _, psi, v = state
+    u, r = inp
+    c, s = math.cos(psi), math.sin(psi)
+    at[0, 2] = 0.0 + h * (-u * s - v * c)
+    at[0, 3] = 0.0 + h * -s
+    at[1, 2] = 0.0 + h * (u * c - v * s)
+    at[1, 3] = 0.0 + h * c
+    at[3, 3] = 1.0 + h * (-p.d22 / p.m22)
+    b = ((h * c, 0.0), (h * s, 0.0), (0.0, h * 1.0), (h * (-p.m11 / p.m22 * r), h * (-p.m11 / p.m22 * u)))
+    for i, (b0, b1) in enumerate(b):
+        at[i, 4] = bt[i, 0] = b0
+        at[i, 5] = bt[i, 1] = b1
+
+
+def augmented_buffers(nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zeroed A~ ((nx+nu) square) and B~ ((nx+nu) x nu) with the structural identities of
+    eq. 14 (I on the state block's diagonal, I on the input memory) for the fill functions."""
+    at = np.zeros((nx + nu, nx + nu))
+    at[np.arange(nx + nu), np.arange(nx + nu)] = 1.0
+    bt = np.zeros((nx + nu, nu))
+    bt[nx:, :] = np.eye(nu)
+    return at, bt
