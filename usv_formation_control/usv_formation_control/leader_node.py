@@ -8,8 +8,8 @@ Graph (interfaces.md; own names relative, so ``-r __ns:=/<id>`` places them):
 - subscribes ``odom`` (nav_msgs/Odometry, the plant's state at t_k);
 - publishes, per sample, all stamped with that sample's stamp t_k: ``thrust``
   (geometry_msgs/WrenchStamped, tau of eq. 3), ``/formation/reference``
-  (trajectory_msgs/MultiDOFJointTrajectory, the frame of eq. 32 / 34, with the exact
-  heading joint), ``virtual_odom`` (nav_msgs/Odometry, the virtual USV of eq. 7) and
+  (trajectory_msgs/MultiDOFJointTrajectory, the frame of eq. 32 / 34; its heading travels
+  as a quaternion, which the in-process simulator reproduces), ``virtual_odom`` (nav_msgs/Odometry, the virtual USV of eq. 7) and
   ``status`` (diagnostic_msgs/DiagnosticArray ``<id>/controller``: the ``StepRecord``
   key-values plus ``state``, ``step``, ``compute_ms``, ``rejected_samples``, ...).
 - Before its first sample it publishes a ``waiting`` status every
@@ -67,7 +67,8 @@ class ControllerNodeBase(Node):
             self.config = declare_dataclass(self, self.config_class)
         except NodeConfigError as exc:  # a cross-field check of the config (names the parameter)
             raise ParameterError(str(exc)) from None
-        self.vessel_id = self._resolve_vessel_id()
+        # A dry run only shows the parameters: it needs no vessel id.
+        self.vessel_id = self.config.vessel_id if self.config.dry_run else self._resolve_vessel_id()
         self.h = self.config.control_period_s
         self.state = "waiting"
         self.steps_done = 0
@@ -78,8 +79,6 @@ class ControllerNodeBase(Node):
         self._last_state: dict[str, np.ndarray] = {}
         self._endpoints: list[tuple[str, Callable[[], int]]] = []
         self._outputs: list[Any] = []
-        if self.config.dry_run:
-            return
 
     # --- set-up -------------------------------------------------------------------------
     def _resolve_vessel_id(self) -> str:
@@ -250,8 +249,7 @@ class LeaderNode(ControllerNodeBase):
 
     def publish_extra(self, stamp_ns: int) -> None:
         out = self._out
-        self.reference_pub.publish(cv.reference_to_msg(None, out.frame, SOURCE_NAMES[out.source], stamp_ns=stamp_ns,
-                                                       exact_heading=True))
+        self.reference_pub.publish(cv.reference_to_msg(None, out.frame, SOURCE_NAMES[out.source], stamp_ns=stamp_ns))
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:

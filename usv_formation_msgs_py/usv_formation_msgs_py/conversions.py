@@ -15,8 +15,7 @@ or message in, numbers out. Layouts follow docs interfaces.md (REP 103 axes, SI 
   [u, r] of eq. 7; child ``<id>/virtual_base_link``.
 - ``/formation/reference`` trajectory_msgs/MultiDOFJointTrajectory: the frame
   [x, y, psi, dx, dy, dpsi, ddx, ddy, ddpsi] (eq. 32, 34) as one point;
-  ``joint_names = [source]`` with source ``"virtual_leader"`` or ``"leader"``, optionally
-  followed by a ``"heading"`` joint that carries psi exactly (``exact_heading``).
+  ``joint_names = [source]`` with source ``"virtual_leader"`` or ``"leader"``.
 - ``/<id>/status`` diagnostic_msgs/DiagnosticArray with one DiagnosticStatus.
 - ``/clock`` rosgraph_msgs/Clock.
 
@@ -55,14 +54,6 @@ from . import topics
 
 REFERENCE_SOURCES = ("virtual_leader", "leader")
 """Allowed ``joint_names[0]`` of a formation reference (eq. 32 during the transition, eq. 34 after)."""
-
-REFERENCE_HEADING_JOINT = "heading"
-"""Name of the optional second joint of a formation reference: the frame heading psi as a
-1-D coordinate (``transforms[1].translation.x`` [rad], not wrapped), its rate
-(``velocities[1].linear.x``) and acceleration (``accelerations[1].linear.x``)."""
-
-REFERENCE_HEADING_TOL = 1e-6
-"""Largest allowed |wrap(psi_exact - psi_quaternion)| [rad] of a reference with a heading joint."""
 
 # diagnostic_msgs/DiagnosticStatus levels (the field is a ROS ``byte``).
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -223,19 +214,13 @@ def _twist(a: float, b: float, c: float) -> Twist:
 
 
 def reference_to_msg(t: float | None, frame: np.ndarray, source: str, *,
-                     stamp_ns: int | None = None, exact_heading: bool = False) -> MultiDOFJointTrajectory:
+                     stamp_ns: int | None = None) -> MultiDOFJointTrajectory:
     """MultiDOFJointTrajectory of the reference frame [x, y, psi, dx, dy, dpsi, ddx, ddy, ddpsi].
 
     One point: ``transforms[0]`` = position and yaw quaternion, ``velocities[0]`` =
     world-frame first derivatives (linear.x = dx, linear.y = dy, angular.z = dpsi) [m/s,
     rad/s], ``accelerations[0]`` = second derivatives [m/s^2, rad/s^2]; ``time_from_start``
     = 0. ``joint_names = [source]``, source in ``REFERENCE_SOURCES``.
-
-    ``exact_heading``: append the ``REFERENCE_HEADING_JOINT`` joint, so that
-    ``msg_to_reference`` returns psi bit-exactly and unwrapped. The quaternion alone gives
-    it back wrapped and rounded (about 1e-16 rad), and the followers' closed loop
-    amplifies that to ~1e-4 in 200 s: a distributed run could not reproduce the
-    in-process one, which hands followers the frame as computed.
     """
     if source not in REFERENCE_SOURCES:
         raise ValueError(f"reference source must be one of {REFERENCE_SOURCES}, got {source!r}")
@@ -246,19 +231,10 @@ def reference_to_msg(t: float | None, frame: np.ndarray, source: str, *,
     q.x, q.y, q.z, q.w = yaw_to_quaternion(psi)
     point = MultiDOFJointTrajectoryPoint(
         transforms=[tf], velocities=[_twist(dx, dy, dpsi)], accelerations=[_twist(ddx, ddy, ddpsi)])
-    names = [source]
-    if exact_heading:
-        heading = Transform()
-        heading.translation.x = psi
-        heading.rotation.w = 1.0
-        point.transforms.append(heading)
-        point.velocities.append(_twist(dpsi, 0.0, 0.0))
-        point.accelerations.append(_twist(ddpsi, 0.0, 0.0))
-        names.append(REFERENCE_HEADING_JOINT)
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = _stamp(t, stamp_ns)
     msg.header.frame_id = topics.WORLD_FRAME
-    msg.joint_names = names
+    msg.joint_names = [source]
     msg.points = [point]
     return msg
 
@@ -270,27 +246,21 @@ def reference_quaternion(msg: MultiDOFJointTrajectory) -> tuple[float, float, fl
 
 
 def _reference_point(msg: MultiDOFJointTrajectory) -> MultiDOFJointTrajectoryPoint:
-    names = list(msg.joint_names)
-    layout_ok = len(names) == 1 or (len(names) == 2 and names[1] == REFERENCE_HEADING_JOINT)
-    if not layout_ok or len(msg.points) < 1:
+    if len(msg.joint_names) != 1 or len(msg.points) < 1:
         raise MessageFormatError(
-            f"formation reference needs one joint name (optionally followed by {REFERENCE_HEADING_JOINT!r}) "
-            f"and at least one point, got names {names} and {len(msg.points)} points")
+            f"formation reference needs exactly one joint name and at least one point, got "
+            f"{len(msg.joint_names)} names and {len(msg.points)} points")
     point = msg.points[0]
-    n = len(names)
-    if not (len(point.transforms) >= n and len(point.velocities) >= n and len(point.accelerations) >= n):
-        raise MessageFormatError(
-            f"formation reference point needs {n} transforms, velocities and accelerations")
+    if not (point.transforms and point.velocities and point.accelerations):
+        raise MessageFormatError("formation reference point needs transforms, velocities and accelerations")
     return point
 
 
 def msg_to_reference(msg: MultiDOFJointTrajectory) -> tuple[int, np.ndarray, str]:
     """(stamp [ns], frame [x, y, psi, dx, dy, dpsi, ddx, ddy, ddpsi], source).
 
-    psi is wrapped to (-pi, pi] (it travels as a quaternion); dpsi, ddpsi are not. With a
-    ``REFERENCE_HEADING_JOINT`` joint psi is that joint's value, exact and unwrapped.
-    Raises MessageFormatError on a message without the one-point layout, an unknown source,
-    or a heading joint that disagrees with the quaternion by more than ``REFERENCE_HEADING_TOL``.
+    psi is wrapped to (-pi, pi] (it travels as a quaternion); dpsi, ddpsi are not.
+    Raises MessageFormatError on a message without the one-point layout or an unknown source.
     """
     point = _reference_point(msg)
     source = msg.joint_names[0]
@@ -298,16 +268,8 @@ def msg_to_reference(msg: MultiDOFJointTrajectory) -> tuple[int, np.ndarray, str
         raise MessageFormatError(f"reference source must be one of {REFERENCE_SOURCES}, got {source!r}")
     tf, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
     q = tf.rotation
-    psi = quaternion_to_yaw(q.x, q.y, q.z, q.w)
-    if len(msg.joint_names) == 2:
-        exact = float(point.transforms[1].translation.x)
-        gap = math.remainder(exact - psi, 2.0 * math.pi) if math.isfinite(exact) else math.inf
-        if not abs(gap) <= REFERENCE_HEADING_TOL:
-            raise MessageFormatError(
-                f"formation reference heading joint {exact!r} rad disagrees with the quaternion yaw {psi!r} rad")
-        psi = exact
     frame = np.array([
-        tf.translation.x, tf.translation.y, psi,
+        tf.translation.x, tf.translation.y, quaternion_to_yaw(q.x, q.y, q.z, q.w),
         vel.linear.x, vel.linear.y, vel.angular.z,
         acc.linear.x, acc.linear.y, acc.angular.z,
     ])
