@@ -1,0 +1,239 @@
+"""MPC failure policy (issue 5): shifted previous plan for up to 3 steps, then a safe stop.
+
+Once per control step the controller reports how its solve went; ``MPCFallback.step``
+returns the thrust to apply and the mode:
+
+- ``mpc``: the solve succeeded within ``budget_s``: its first increment is applied and
+  its increment sequence (the condensed MPC's decision vector z = [du_k, du_k+1, ...,
+  du_k+Nc-1], NU = 2 entries each, eq. 21) is kept as the plan.
+- ``shifted_plan``: the j-th consecutive failure (solver status not solved, infeasible,
+  a non-finite or malformed plan, or a solve slower than ``budget_s``) applies du_k0+j of
+  the last good plan (computed at step k0), for j = 1 .. ``max_shifted_steps`` (3).
+  A late solution is treated as a failure and not kept: on a real-time loop it would have
+  been applied late, and a solver that is always late is a fault to report.
+- ``stop``: more than ``max_shifted_steps`` consecutive failures (or a failure with no
+  plan yet) apply the stop law until a solve succeeds again:
+
+      tau_u <- tau_u - clip(tau_u - tau_u0, -surge_ramp, +surge_ramp)   (tau_u0 = 0 clipped
+               into the limits: surge thrust ramps to zero within the increment limit)
+      tau_r  = clip(-k_r r, tau_r_min, tau_r_max)                        (yaw-rate damping)
+
+  With the yaw equation of eq. 3 at u v = 0, m33 r' = -d33 r + tau_r, and tau_r held over
+  a period h (zero-order hold), one step maps r to rho r with
+  rho = e^(-a h) - (k_r / d33) (1 - e^(-a h)), a = d33 / m33 (``yaw_decay_factor``);
+  |rho| < 1 needs 0 < k_r < d33 (1 + e^(-a h)) / (1 - e^(-a h)) (27.6 N m s/rad for
+  section 5.1's hull at h = 0.2 s). The default k_r = 5 gives rho = 0.61 per step.
+
+Every mode's thrust is finally limited to the increment limit around the applied thrust
+and then to the thrust limits (the limits win), and inputs are sanitised (non-finite
+applied thrust -> clamped as ``ThrustLimits.clamp``, non-finite r -> 0), so the output is
+always finite and within limits whatever the inputs. Failures are counted (consecutive,
+total, per reason) and ``status`` says what happened in words.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from usv_plant_sim.plant import ThrustLimits
+
+if TYPE_CHECKING:  # only for the hint; dual_mpc will import this module
+    from .dual_mpc import DualMPCConfig
+
+NU = 2
+MODE_MPC = "mpc"
+MODE_SHIFTED = "shifted_plan"
+MODE_STOP = "stop"
+MODES = (MODE_MPC, MODE_SHIFTED, MODE_STOP)
+
+
+class FallbackConfigError(ValueError):
+    """A fallback setting is out of range (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class FallbackConfig:
+    """Settings of the MPC failure policy (defaults: section 5.1 limits, h = 0.2 s)."""
+
+    budget_s: float = 0.1
+    """Largest solve time of a step [s] (0.5 x the 0.2 s control period)."""
+    max_shifted_steps: int = 3
+    """Consecutive failures bridged by the shifted previous plan before the stop law [-]."""
+    yaw_damping: float = 5.0
+    """k_r of the stop law tau_r = -k_r r [N m s/rad] (module docstring for the bound)."""
+    surge_ramp: float = 20.0
+    """Largest decrease of tau_u per step under the stop law [N]; <= du_max[0]."""
+    limits: ThrustLimits = field(default_factory=ThrustLimits)
+    """Thrust limits [N, N m]; must be finite."""
+    du_max: tuple[float, float] = (20.0, 20.0)
+    """Largest thrust change per step [N, N m] (section 5.1)."""
+
+    def __post_init__(self) -> None:
+        def positive(name: str, value: object) -> None:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value > 0):
+                raise FallbackConfigError(f"{name} must be a finite number > 0, got {value!r}")
+        positive("budget_s", self.budget_s)
+        positive("yaw_damping", self.yaw_damping)
+        positive("surge_ramp", self.surge_ramp)
+        if len(self.du_max) != NU:
+            raise FallbackConfigError(f"du_max needs {NU} entries, got {self.du_max!r}")
+        for i, d in enumerate(self.du_max):
+            positive(f"du_max[{i}]", d)
+        n = self.max_shifted_steps
+        if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= 1000:
+            raise FallbackConfigError(f"max_shifted_steps must be an integer in [0, 1000], got {n!r}")
+        if self.surge_ramp > self.du_max[0]:
+            raise FallbackConfigError(f"surge_ramp = {self.surge_ramp} must not exceed du_max[0] = {self.du_max[0]}")
+        bounds = np.concatenate([self.limits.lower, self.limits.upper])
+        if not np.all(np.isfinite(bounds)):
+            raise FallbackConfigError(f"limits must be finite, got {self.limits}")
+
+    @classmethod
+    def from_controller(cls, config: DualMPCConfig, budget_fraction: float = 0.5, **overrides: object) -> FallbackConfig:
+        """Limits, increment limits and budget (``budget_fraction`` x the control period)
+        from a ``DualMPCConfig``; ``overrides`` replace any other field."""
+        if not (math.isfinite(budget_fraction) and budget_fraction > 0):
+            raise FallbackConfigError(f"budget_fraction must be finite and > 0, got {budget_fraction!r}")
+        kwargs: dict[str, object] = dict(budget_s=budget_fraction * config.horizon.period, limits=config.limits,
+                                         du_max=tuple(float(d) for d in config.du_max),
+                                         surge_ramp=float(config.du_max[0]))
+        kwargs.update(overrides)
+        return cls(**kwargs)  # type: ignore[arg-type]
+
+
+def yaw_decay_factor(yaw_damping: float, m33: float, d33: float, period: float) -> float:
+    """rho of r_k+1 = rho r_k under tau_r = -k_r r_k held over ``period`` [s] (eq. 3 yaw, u v = 0)."""
+    e = math.exp(-d33 / m33 * period)
+    return e - yaw_damping / d33 * (1.0 - e)
+
+
+@dataclass(frozen=True)
+class FallbackOutput:
+    """One step's thrust and what produced it."""
+
+    tau: np.ndarray
+    """Thrust to apply [tau_u N, tau_r N m]: finite, within the limits and (when the previous
+    applied thrust was within the limits) within du_max of it."""
+    mode: str
+    """``mpc``, ``shifted_plan`` or ``stop``."""
+    status: str
+    """One line for logs and ``/<id>/status`` (e.g. ``shifted plan 2/3 (over_budget 0.13 s > 0.1 s)``)."""
+    reason: str
+    """This step's failure reason (``""`` when the solve was good)."""
+    consecutive_failures: int
+    total_failures: int
+
+
+def _finite_vector(values: object, n: int | None = None) -> np.ndarray | None:
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if (n is not None and arr.shape != (n,)) or arr.size == 0 or not np.all(np.isfinite(arr)):
+        return None
+    return arr
+
+
+class MPCFallback:
+    """``step(ok, solve_time_s, plan, tau_applied, state) -> FallbackOutput`` once per control step."""
+
+    def __init__(self, config: FallbackConfig = FallbackConfig()) -> None:
+        self.config = config
+        self.total_failures = 0
+        """Failed steps since construction (``reset`` keeps it)."""
+        self.failures_by_reason: Counter[str] = Counter()
+        self.mode_counts: Counter[str] = Counter({m: 0 for m in MODES})
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan and the consecutive count (simulation-time jump, new run)."""
+        self._plan: np.ndarray | None = None
+        self.consecutive_failures = 0
+        self.mode = MODE_MPC
+        self.status = MODE_MPC
+
+    def _failure_reason(self, ok: bool, solve_time_s: float, plan: np.ndarray | None, status: str) -> str:
+        if not ok:
+            return status if status and status != "solved" else "solver_failed"
+        if not (math.isfinite(solve_time_s) and solve_time_s <= self.config.budget_s):
+            return f"over_budget {solve_time_s:.3g} s > {self.config.budget_s:.3g} s"
+        if plan is None or plan.size < NU or plan.size % NU:
+            return "invalid_plan"
+        return ""
+
+    def stop_law(self, tau_applied: np.ndarray, state: np.ndarray | None) -> np.ndarray:
+        """The stop law's thrust before the final increment/limit clip (module docstring)."""
+        cfg, lim = self.config, self.config.limits
+        target_u = min(max(0.0, lim.tau_u_min), lim.tau_u_max)
+        tau_u = tau_applied[0] - min(max(tau_applied[0] - target_u, -cfg.surge_ramp), cfg.surge_ramp)
+        r = 0.0
+        if state is not None:
+            x = _finite_vector(state)
+            r = float(x[5]) if x is not None and x.size >= 6 else 0.0
+        tau_r = min(max(-cfg.yaw_damping * r, lim.tau_r_min), lim.tau_r_max)
+        return np.array([tau_u, tau_r])
+
+    def step(self, ok: bool, solve_time_s: float, plan: np.ndarray | None, tau_applied: np.ndarray,
+             state: np.ndarray | None, *, tau_base: np.ndarray | None = None, status: str = "") -> FallbackOutput:
+        """One control step.
+
+        ok: the solver reported success (``QPSolution.ok``; both QPs of a dual MPC step).
+        solve_time_s: wall time of the step's solve [s], compared with ``budget_s``.
+        plan: the solution's increment sequence z [du_k, du_k+1, ...] (2 Nc entries).
+        tau_applied: the thrust applied over the last period [N, N m].
+        state: measured [x, y, psi, u, v, r] (the stop law uses r).
+        tau_base: the thrust the plan's increments are added to; for DualMPC
+            u_mpc + compensation (eq. 39). Default: ``tau_applied``.
+        status: the solver's status word for the report (e.g. ``infeasible``).
+        """
+        cfg, lim = self.config, self.config.limits
+        applied = np.asarray(tau_applied, dtype=float).reshape(-1)
+        prev = lim.clamp(applied if applied.shape == (NU,) else np.zeros(NU))  # finite, within limits
+        base = _finite_vector(tau_base, NU) if tau_base is not None else prev
+        base = prev if base is None else base
+        z = _finite_vector(plan) if plan is not None else None
+        reason = self._failure_reason(bool(ok), float(solve_time_s), z, status)
+        if not reason:
+            self.consecutive_failures = 0
+            self._plan = z.copy()
+            with np.errstate(over="ignore"):  # 1e308 + 1e308 = inf is clipped below
+                tau = base + z[:NU]
+            mode, text = MODE_MPC, MODE_MPC
+        else:
+            self.consecutive_failures += 1
+            self.total_failures += 1
+            self.failures_by_reason[reason.split(" ")[0]] += 1
+            j = self.consecutive_failures
+            if j <= cfg.max_shifted_steps and self._plan is not None:
+                du = self._plan[NU * j:NU * (j + 1)]
+                du = du if du.size == NU else np.zeros(NU)  # beyond the control horizon: hold
+                with np.errstate(over="ignore"):
+                    tau = base + du
+                mode = MODE_SHIFTED
+                text = f"shifted plan {j}/{cfg.max_shifted_steps} ({reason})"
+            else:
+                self._plan = None  # stale now; the next good solve brings a new one
+                mode, tau = MODE_STOP, self.stop_law(prev, state)
+                text = f"stop law ({j} consecutive failures, last: {reason})"
+        du_max = np.asarray(cfg.du_max, dtype=float)
+        # Increment limit first, thrust limits last: the limits win if both cannot hold.
+        tau = np.clip(np.clip(tau, prev - du_max, prev + du_max), lim.lower, lim.upper)
+        self.mode, self.status = mode, text
+        self.mode_counts[mode] += 1
+        return FallbackOutput(tau=tau, mode=mode, status=text, reason=reason,
+                              consecutive_failures=self.consecutive_failures, total_failures=self.total_failures)
+
+    def status_items(self) -> dict[str, str]:
+        """Key-values for ``/<id>/status``."""
+        items = {"mpc_mode": self.mode, "mpc_status": self.status,
+                 "mpc_consecutive_failures": str(self.consecutive_failures),
+                 "mpc_total_failures": str(self.total_failures)}
+        items.update({f"mpc_steps_{m}": str(n) for m, n in sorted(self.mode_counts.items())})
+        items.update({f"mpc_failures_{r}": str(n) for r, n in sorted(self.failures_by_reason.items())})
+        return items
