@@ -7,6 +7,8 @@ e = 0, where the printed expression is singular.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 HEADING_SCALE = 100.0
@@ -22,7 +24,13 @@ def adaptive_weight(error: np.ndarray) -> np.ndarray:
 
 
 def adaptive_state_weights(state_error: np.ndarray) -> np.ndarray:
-    """Diagonal of Q for the 6-state error [x, y, psi, u, v, r] (psi error wrapped, scaled by 100)."""
-    scaled = np.asarray(state_error, dtype=float).copy()
+    """Diagonal of Q for the 6-state error [x, y, psi, u, v, r] (psi error wrapped, scaled by 100).
+
+    Same values as ``adaptive_weight`` of the scaled error, with the element-wise
+    steps on floats and only the exponential in numpy (whose exp may differ from
+    math.exp in the last bit).
+    """
+    scaled = np.asarray(state_error, dtype=float).tolist()
     scaled[2] *= HEADING_SCALE
-    return adaptive_weight(scaled)
+    neg_inv = [-(1.0 / e) if e > 0.0 else -math.inf for e in map(abs, scaled)]
+    return np.array([1.0 / (1.0 + x) for x in np.exp(np.array(neg_inv)).tolist()])

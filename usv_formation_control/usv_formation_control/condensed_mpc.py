@@ -156,11 +156,11 @@ def stein_doubling(an: np.ndarray, q: np.ndarray, max_iterations: int = 16,
 
     Returns None when A_N^(2^n) has not decayed below ``tol`` (A_N not Schur stable).
     """
-    p, a = q.copy(), an.copy()
+    p, a = q, an  # rebound below, never written in place
     for _ in range(max_iterations):
         p = p + a.T @ p @ a
         a = a @ a
-        size = np.max(np.abs(a))
+        size = np.abs(a).max()
         if size < tol:
             return 0.5 * (p + p.T)
         if not size < 1e8:  # diverging (or non-finite): not Schur stable
@@ -171,8 +171,9 @@ def stein_doubling(an: np.ndarray, q: np.ndarray, max_iterations: int = 16,
 def _solve_small(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """m^-1 rhs for the nu x nu systems of the Riccati step (closed form for nu = 2)."""
     if m.shape == (2, 2):
-        det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
-        inv = np.array([[m[1, 1], -m[0, 1]], [-m[1, 0], m[0, 0]]]) / det
+        (m00, m01), (m10, m11) = m.tolist()
+        det = m00 * m11 - m01 * m10
+        inv = np.array([[m11 / det, -m01 / det], [-m10 / det, m00 / det]])
         return inv @ rhs
     return np.linalg.solve(m, rhs)
 
@@ -226,11 +227,12 @@ class TerminalWeightTracker:
 
     def _solve(self, at: np.ndarray, bt: np.ndarray, q_state: np.ndarray, r: np.ndarray,
                kappa: float) -> np.ndarray:
-        nxi, nu = bt.shape
-        nx = nxi - nu
-        q_aug = np.zeros((nxi, nxi))
-        q_aug[:nx, :nx] = np.diag(q_state)
-        q_lqr = q_aug + self.lqr_regularisation * np.eye(nxi)
+        nu = bt.shape[1]
+        # C~'QC~ and C~'QC~ + reg I as diagonal matrices (the same entries as summing arrays).
+        q_diag = [float(e) for e in q_state] + [0.0] * nu
+        q_aug = np.diag(q_diag)
+        reg = self.lqr_regularisation
+        q_lqr = np.diag([e + reg * 1.0 for e in q_diag])
         p = self._p
         if p is None:
             try:
@@ -245,7 +247,8 @@ class TerminalWeightTracker:
                 p = 0.5 * (p + p.T)
         weight = None
         if p is not None and np.isfinite(p).all():
-            k = -_solve_small(r + bt.T @ p @ bt, bt.T @ p @ at)
+            btp = bt.T @ p
+            k = -_solve_small(r + btp @ bt, btp @ at)
             weight = stein_doubling(at + bt @ k, kappa * (q_aug + k.T @ r @ k))
         if weight is None:
             self._p = None
@@ -284,28 +287,32 @@ class CondensedMPC:
         nxi, w = nx + nu, nu + 1
         self.cumsum = np.kron(np.tril(np.ones((nc, nc))), np.eye(nu))
         self._theta_index = _toeplitz_index(nxi, nu, np_, nc)
-        self._qdiag = np.zeros((np_, nxi))
-        self._qcol = self._qdiag.reshape(-1, 1)
+        # Diagonal of Q' for the stage rows: q_state on the errors, 0 on the input memory.
+        self._qvec = np.zeros((nxi, 1))
         # Recursion workspace with one trailing zero for the Theta gather.
         self._seq_flat = np.zeros(nxi * np_ * w + 1)
         self._seq = self._seq_flat[:-1].reshape(nxi, np_, w)
         self._seq_g0 = self._seq[:, 0, :nu]
         self._seq_x0 = self._seq[:, 0, nu]
         self._seq_free = self._seq[:, :, nu].T
-        # _power_sequence's doubling steps as (source, destination, square afterwards) views.
+        # _power_sequence's doubling steps as (source, destination, buffer for the next
+        # power of A~ or None) views.
         flat = self._seq.reshape(nxi, np_ * w)
-        self._doubling: list[tuple[np.ndarray, np.ndarray, bool]] = []
+        self._doubling: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
         m = 1
         while m < np_:
             count = min(m, np_ - m)
-            self._doubling.append((flat[:, :count * w], flat[:, m * w:(m + count) * w], m + count < np_))
+            square = np.empty((nxi, nxi)) if m + count < np_ else None
+            self._doubling.append((flat[:, :count * w], flat[:, m * w:(m + count) * w], square))
             m += count
         self._theta = np.empty((np_ * nxi, nc * nu))
         self._theta_t = self._theta.T
         self._theta_last = self._theta[-nxi:]
+        self._theta_blocks = self._theta.reshape(np_, nxi, nc * nu)
         self._qtheta = np.empty_like(self._theta)
         self._qtheta_t = self._qtheta.T
         self._qtheta_last = self._qtheta[-nxi:]
+        self._qtheta_blocks = self._qtheta.reshape(np_, nxi, nc * nu)
         self._free = np.empty((np_, nxi))
         self._free_flat = self._free.reshape(-1)
         self._hess = np.empty((nc * nu, nc * nu))
@@ -335,16 +342,16 @@ class CondensedMPC:
         # _power_sequence with precomputed views: block m:2m = A~^m block 0:m.
         power = at
         for src, dst, square in self._doubling:
-            dst[...] = power @ src
-            if square:
-                power = power @ power
+            np.matmul(power, src, out=dst)
+            if square is not None:
+                power = np.matmul(power, power, out=square)
         theta, qtheta = self._theta, self._qtheta
-        np.take(self._seq_flat, self._theta_index, out=theta)
+        self._seq_flat.take(self._theta_index, out=theta, mode="clip")  # indices are in range
         self._free[...] = self._seq_free
         # Q' Theta: Q' = diag(C~'QC~, ..., P^) is diagonal but for its last block.
-        self._qdiag[:, :self.nx] = q_state
-        np.multiply(theta, self._qcol, out=qtheta)
-        self._qtheta_last[...] = p_terminal @ self._theta_last
+        self._qvec[:self.nx, 0] = q_state
+        np.multiply(self._theta_blocks, self._qvec, out=self._qtheta_blocks)
+        np.matmul(p_terminal, self._theta_last, out=self._qtheta_last)
         hess = self._hess
         np.matmul(self._theta_t, qtheta, out=hess)
         hess += self._r_block(r)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usv_plant_sim.vessel_model import VesselParams, body_acceleration
+from usv_plant_sim.vessel_model import VesselParams
 
 
 @dataclass(frozen=True)
@@ -36,12 +36,19 @@ class ObserverConfig:
 
 
 class DisturbanceObserver:
-    """``step(nu, tau_applied_over_last_period) -> d^`` (eq. 36-38)."""
+    """``step(nu, tau_applied_over_last_period) -> d^`` (eq. 36-38).
+
+    The update works on Python floats (3-vectors: numpy's per-call cost would exceed
+    the arithmetic) with the operations of ``body_acceleration`` and of the array
+    formulation in the same order, so the estimate is bit-for-bit the same.
+    """
 
     def __init__(self, params: VesselParams, config: ObserverConfig) -> None:
         self.params = params
         self.config = config
         self._decay = np.exp(-np.asarray(config.bandwidth) * config.period)
+        self._decay_f = tuple(self._decay.tolist())
+        self._gain_f = tuple((1.0 - self._decay).tolist())
         self.estimate = np.zeros(3)
         self._nu_prev: np.ndarray | None = None
 
@@ -57,14 +64,24 @@ class DisturbanceObserver:
 
     def step(self, nu: np.ndarray, tau_prev: np.ndarray) -> np.ndarray:
         """Update with the body velocity nu(k) and the thrust applied over [t_{k-1}, t_k)."""
-        nu = np.asarray(nu, dtype=float)
+        nu = np.array(nu, dtype=float)
         if self._nu_prev is not None:
             h = self.config.period
-            g_avg = 0.5 * (body_acceleration(self.params, self._nu_prev, tau_prev)
-                           + body_acceleration(self.params, nu, tau_prev))
-            residual = (nu - self._nu_prev) / h - g_avg
-            self.estimate = self._decay * self.estimate + (1.0 - self._decay) * residual
-        self._nu_prev = nu.copy()
+            p = self.params
+            m11, m22, m33, d11, d22, d33 = p.m11, p.m22, p.m33, p.d11, p.d22, p.d33
+            t0, t1 = (float(e) for e in tau_prev)
+            u0, v0, r0 = self._nu_prev.tolist()
+            u1, v1, r1 = nu.tolist()
+            # body_acceleration(p, nu, tau) with w = 0 at both ends of the period.
+            a0 = ((m22 * v0 * r0 - d11 * u0 + t0 + 0.0) / m11, (-m11 * u0 * r0 - d22 * v0 + 0.0) / m22,
+                  ((m11 - m22) * u0 * v0 - d33 * r0 + t1 + 0.0) / m33)
+            a1 = ((m22 * v1 * r1 - d11 * u1 + t0 + 0.0) / m11, (-m11 * u1 * r1 - d22 * v1 + 0.0) / m22,
+                  ((m11 - m22) * u1 * v1 - d33 * r1 + t1 + 0.0) / m33)
+            residual = [(n1 - n0) / h - 0.5 * (g0 + g1)
+                        for n0, n1, g0, g1 in zip((u0, v0, r0), (u1, v1, r1), a0, a1)]
+            self.estimate = np.array([dk * e + gk * res for dk, gk, e, res
+                                      in zip(self._decay_f, self._gain_f, self.estimate.tolist(), residual)])
+        self._nu_prev = nu
         return self.estimate.copy()
 
     def compensation(self) -> np.ndarray:

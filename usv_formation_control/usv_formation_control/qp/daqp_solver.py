@@ -61,15 +61,22 @@ class DAQPSolver:
     def __init__(self, settings: DAQPSettings | None = None) -> None:
         self.settings = settings if settings is not None else DAQPSettings()
         self._sense: np.ndarray | None = None
+        self._upper = np.empty(0)
+        self._lower = np.empty(0)
 
     def solve(self, qp: QPProblem) -> QPSolution:
         """Solve ``qp``; ``solve_time_s`` includes packing the bound vectors."""
         t0 = time.perf_counter()
         n_rows = qp.n + qp.m
         if self._sense is None or self._sense.shape[0] != n_rows:
+            # DAQP leaves sense untouched on this path (no warm start), so it is reused.
             self._sense = np.zeros(n_rows, dtype=np.int32)
-        upper = np.minimum(np.concatenate([qp.ub, qp.ubA]), DAQP_INF)
-        lower = np.maximum(np.concatenate([qp.lb, qp.lbA]), -DAQP_INF)
+            self._upper, self._lower = np.empty(n_rows), np.empty(n_rows)
+        upper, lower = self._upper, self._lower
+        np.concatenate((qp.ub, qp.ubA), out=upper)
+        np.minimum(upper, DAQP_INF, out=upper)
+        np.concatenate((qp.lb, qp.lbA), out=lower)
+        np.maximum(lower, -DAQP_INF, out=lower)
         cfg = self.settings
         z, fval, exitflag, info = daqp.solve(qp.H, qp.g, qp.A, upper, lower, self._sense,
                                              primal_tol=cfg.primal_tol, iter_limit=cfg.iter_limit,
