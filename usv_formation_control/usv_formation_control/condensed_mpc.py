@@ -218,7 +218,7 @@ class TerminalWeightTracker:
             t = self._t
             if t is None or t.shape[0] != at.shape[0]:
                 t = self._t = np.eye(at.shape[0])
-            t[0, 0], t[0, 1], t[1, 0], t[1, 1] = c, -s, s, c
+            t[:2, :2] = ((c, -s), (s, c))
             return t @ self._weight @ t.T
         self._age = 1
         self._heading = heading

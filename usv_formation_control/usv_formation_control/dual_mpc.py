@@ -183,7 +183,7 @@ class _MPCStage:
         qp = self.mpc.build(at, bt, xi, q, r, p_terminal, u_prev, bounds)
         sol = self.solver.solve(qp)
         z = sol.z
-        if sol.ok and np.isfinite(z).all():
+        if sol.ok and all(map(math.isfinite, z.tolist())):
             self.plan = z.copy()
             return z[:NU].copy(), sol
         # Shifted previous plan (clipped to this step's bounds), else hold.

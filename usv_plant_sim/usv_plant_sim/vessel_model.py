@@ -195,29 +195,26 @@ def discrete_augmented_jacobians(p: VesselParams, state: np.ndarray, h: float,
     the identities), as made by ``augmented_buffers(NX, NU)`` or left by a previous
     call; every other entry is written.
     """
-    _, _, psi, u, v, r = state
+    _, _, psi, u, v, r = np.asarray(state, dtype=float).tolist()
     c, s = math.cos(psi), math.sin(psi)
     m11, m22, m33 = p.m11, p.m22, p.m33
-    at[0, 2] = 0.0 + h * (-u * s - v * c)
-    at[0, 3] = 0.0 + h * c
-    at[0, 4] = 0.0 + h * -s
-    at[1, 2] = 0.0 + h * (u * c - v * s)
-    at[1, 3] = 0.0 + h * s
-    at[1, 4] = 0.0 + h * c
-    at[2, 5] = 0.0 + h * 1.0
-    at[3, 3] = 1.0 + h * (-p.d11 / m11)
-    at[3, 4] = 0.0 + h * (m22 * r / m11)
-    at[3, 5] = 0.0 + h * (m22 * v / m11)
-    at[4, 3] = 0.0 + h * (-m11 * r / m22)
-    at[4, 4] = 1.0 + h * (-p.d22 / m22)
-    at[4, 5] = 0.0 + h * (-m11 * u / m22)
     k = (m11 - m22) / m33
-    at[5, 3] = 0.0 + h * (k * v)
-    at[5, 4] = 0.0 + h * (k * u)
-    at[5, 5] = 1.0 + h * (-p.d33 / m33)
     b_u, b_r = h * (1.0 / m11), h * (1.0 / m33)
-    at[3, 6] = bt[3, 0] = b_u
-    at[5, 7] = bt[5, 1] = b_r
+    at.put(_DYN_AT_INDEX, (
+        0.0 + h * (-u * s - v * c), 0.0 + h * c, 0.0 + h * -s,
+        0.0 + h * (u * c - v * s), 0.0 + h * s, 0.0 + h * c,
+        0.0 + h * 1.0,
+        1.0 + h * (-p.d11 / m11), 0.0 + h * (m22 * r / m11), 0.0 + h * (m22 * v / m11),
+        0.0 + h * (-m11 * r / m22), 1.0 + h * (-p.d22 / m22), 0.0 + h * (-m11 * u / m22),
+        0.0 + h * (k * v), 0.0 + h * (k * u), 1.0 + h * (-p.d33 / m33),
+        b_u, b_r))
+    bt[3, 0], bt[5, 1] = b_u, b_r
+
+
+# Flat positions in the 8x8 A~ of the entries written above, in order.
+_DYN_AT_INDEX = np.array([0 * 8 + 2, 0 * 8 + 3, 0 * 8 + 4, 1 * 8 + 2, 1 * 8 + 3, 1 * 8 + 4, 2 * 8 + 5,
+                          3 * 8 + 3, 3 * 8 + 4, 3 * 8 + 5, 4 * 8 + 3, 4 * 8 + 4, 4 * 8 + 5,
+                          5 * 8 + 3, 5 * 8 + 4, 5 * 8 + 5, 3 * 8 + 6, 5 * 8 + 7])
 
 
 def discrete_augmented_virtual_jacobians(p: VesselParams, state: np.ndarray, inp: np.ndarray, h: float,
@@ -225,18 +222,18 @@ def discrete_augmented_virtual_jacobians(p: VesselParams, state: np.ndarray, inp
     """Write A~ (6x6) and B~ (6x2) of eq. 14 for ``virtual_jacobians(p, state, inp)``
     discretised with period h [s] into ``at`` and ``bt`` in place (structure as for
     ``discrete_augmented_jacobians``, from ``augmented_buffers(NX_VIRTUAL, NU)``)."""
-    _, _, psi, v = state
-    u, r = inp
+    _, _, psi, v = np.asarray(state, dtype=float).tolist()
+    u, r = np.asarray(inp, dtype=float).tolist()
     c, s = math.cos(psi), math.sin(psi)
-    at[0, 2] = 0.0 + h * (-u * s - v * c)
-    at[0, 3] = 0.0 + h * -s
-    at[1, 2] = 0.0 + h * (u * c - v * s)
-    at[1, 3] = 0.0 + h * c
-    at[3, 3] = 1.0 + h * (-p.d22 / p.m22)
-    b = ((h * c, 0.0), (h * s, 0.0), (0.0, h * 1.0), (h * (-p.m11 / p.m22 * r), h * (-p.m11 / p.m22 * u)))
-    for i, (b0, b1) in enumerate(b):
-        at[i, 4] = bt[i, 0] = b0
-        at[i, 5] = bt[i, 1] = b1
+    b = (h * c, 0.0, h * s, 0.0, 0.0, h * 1.0, h * (-p.m11 / p.m22 * r), h * (-p.m11 / p.m22 * u))
+    at.put(_VIRT_AT_INDEX, (0.0 + h * (-u * s - v * c), 0.0 + h * -s, 0.0 + h * (u * c - v * s), 0.0 + h * c,
+                            1.0 + h * (-p.d22 / p.m22)) + b)
+    bt.put(_VIRT_BT_INDEX, b)
+
+
+_VIRT_AT_INDEX = np.array([0 * 6 + 2, 0 * 6 + 3, 1 * 6 + 2, 1 * 6 + 3, 3 * 6 + 3,
+                           0 * 6 + 4, 0 * 6 + 5, 1 * 6 + 4, 1 * 6 + 5, 2 * 6 + 4, 2 * 6 + 5, 3 * 6 + 4, 3 * 6 + 5])
+_VIRT_BT_INDEX = np.arange(8)
 
 
 def augmented_buffers(nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
