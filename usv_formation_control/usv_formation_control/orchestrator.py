@@ -26,7 +26,7 @@ Sequence (interfaces.md, issue "distributed ROS 2 system"):
    ``metrics.json``, ``timeseries.csv``, figures and ``report.html`` with
    ``cli.write_analysis``; ``--realtime`` adds ``loop_timing`` to the metrics. ``run.json``
    holds the run's own numbers (domain, start-up and stepping wall time, real-time factor,
-   per-process memory).
+   per-process memory and CPU time).
 
 Exit codes: 0 done; 1 the run failed (a node died: its name, exit status and last log
 lines are printed; graph not connected in time; stalled; messages lost); 2 bad input
@@ -156,6 +156,8 @@ class RunResult:
     domain_id: int | None = None
     timings: dict[str, float] = field(default_factory=dict)
     rss_kib: dict[str, int] = field(default_factory=dict)
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    """CPU time of each process while time ran (start of the run to its last step) [s]."""
     metrics: dict[str, Any] | None = None
     bag_counts: dict[str, int] = field(default_factory=dict)
 
@@ -332,6 +334,16 @@ def vm_rss_kib(pid: int) -> int | None:
     return None
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process so far [s] (/proc/<pid>/stat)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _tail(path: Path, lines: int = 15) -> str:
     try:
         text = path.read_text(errors="replace")
@@ -485,6 +497,7 @@ class Orchestrator:
             # 4. start and run
             ros.start_plants(timeout_s=opt.timeout_s, check=self._check_children)
             started = True
+            cpu0 = {c.launch.name: cpu_seconds(c.proc.pid) or 0.0 for c in self.children}
             t_start = time.monotonic()
             res.timings["startup_s"] = t_start - t0
             self.say(f"graph connected in {res.timings['startup_s']:.2f} s: time starts")
@@ -493,9 +506,11 @@ class Orchestrator:
             res.timings["stepping_s"] = t_done - t_start
             res.timings["realtime_factor"] = (sc.steps * sc.control_period_s) / max(t_done - t_start, 1e-9)
             for c in self.children:
-                rss = vm_rss_kib(c.proc.pid)
+                rss, cpu = vm_rss_kib(c.proc.pid), cpu_seconds(c.proc.pid)
                 if rss is not None:
                     res.rss_kib[c.launch.name] = rss
+                if cpu is not None:
+                    res.cpu_s[c.launch.name] = cpu - cpu0[c.launch.name]
             self._stop_ros()
             self.stop_all()
             res.timings["shutdown_s"] = time.monotonic() - t_done
@@ -597,7 +612,7 @@ class Orchestrator:
         doc = {"exit_code": res.exit_code, "reason": res.reason, "domain_id": res.domain_id,
                "mode": "realtime" if self.plan.realtime else "lockstep", "started": started,
                "processes": len(self.plan.nodes), "cpu_count": os.cpu_count(),
-               "timings": res.timings, "rss_kib": res.rss_kib, "bag_counts": res.bag_counts}
+               "timings": res.timings, "rss_kib": res.rss_kib, "cpu_s": res.cpu_s, "bag_counts": res.bag_counts}
         try:
             (self.out / "run.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
         except OSError:
