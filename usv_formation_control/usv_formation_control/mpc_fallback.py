@@ -95,7 +95,8 @@ class FallbackConfig:
             raise FallbackConfigError(f"limits must be finite, got {self.limits}")
 
     @classmethod
-    def from_controller(cls, config: DualMPCConfig, budget_fraction: float = 0.5, **overrides: object) -> FallbackConfig:
+    def from_controller(cls, config: DualMPCConfig, budget_fraction: float = 0.5,
+                        **overrides: object) -> FallbackConfig:
         """Limits, increment limits and budget (``budget_fraction`` x the control period)
         from a ``DualMPCConfig``; ``overrides`` replace any other field."""
         if not (math.isfinite(budget_fraction) and budget_fraction > 0):

@@ -92,7 +92,8 @@ def _validate(config: object) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise FilterConfigError(f"{f.name} must be a number, got {value!r}")
         if not (math.isfinite(value) and value > 0 and lo <= value <= hi):
-            raise FilterConfigError(f"{f.name} = {value!r} must be finite, > 0 and in [{lo}, {hi}] {f.metadata['unit']}")
+            unit = f.metadata["unit"]
+            raise FilterConfigError(f"{f.name} = {value!r} must be finite, > 0 and in [{lo}, {hi}] {unit}")
 
 
 @dataclass(frozen=True)
