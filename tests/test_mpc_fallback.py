@@ -115,10 +115,12 @@ def test_from_controller_config():
     fb = FallbackConfig.from_controller(cfg)
     assert fb.budget_s == pytest.approx(0.1) and fb.du_max == (20.0, 20.0) and fb.limits == cfg.limits
     assert FallbackConfig.from_controller(cfg, 0.25, yaw_damping=2.0).budget_s == pytest.approx(0.05)
+    lockstep = MPCFallback(FallbackConfig.from_controller(cfg, math.inf))   # no time check
+    assert lockstep.step(True, 1e6, PLAN, TAU, STATE).mode == MODE_MPC
 
 
 @pytest.mark.parametrize("kwargs, field", [
-    (dict(budget_s=0.0), "budget_s"), (dict(yaw_damping=-1.0), "yaw_damping"),
+    (dict(budget_s=0.0), "budget_s"), (dict(budget_s=math.nan), "budget_s"), (dict(yaw_damping=-1.0), "yaw_damping"),
     (dict(surge_ramp=25.0), "surge_ramp"), (dict(du_max=(20.0, math.nan)), r"du_max\[1\]"),
     (dict(max_shifted_steps=-1), "max_shifted_steps"),
     (dict(limits=ThrustLimits(tau_u_max=math.inf)), "limits")])

@@ -61,7 +61,9 @@ class FallbackConfig:
     """Settings of the MPC failure policy (defaults: section 5.1 limits, h = 0.2 s)."""
 
     budget_s: float = 0.1
-    """Largest solve time of a step [s] (0.5 x the 0.2 s control period)."""
+    """Largest solve time of a step [s] (0.5 x the 0.2 s control period). ``math.inf``
+    disables the time check: use it in lockstep and in the in-process simulator, where
+    wall time must not change the result (a loaded CI machine would otherwise diverge)."""
     max_shifted_steps: int = 3
     """Consecutive failures bridged by the shifted previous plan before the stop law [-]."""
     yaw_damping: float = 5.0
@@ -78,7 +80,9 @@ class FallbackConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value > 0):
                 raise FallbackConfigError(f"{name} must be a finite number > 0, got {value!r}")
-        positive("budget_s", self.budget_s)
+        if not (isinstance(self.budget_s, (int, float)) and not isinstance(self.budget_s, bool)
+                and self.budget_s > 0):  # NaN fails too; inf is allowed (no time check)
+            raise FallbackConfigError(f"budget_s must be a number > 0 (inf: no time check), got {self.budget_s!r}")
         positive("yaw_damping", self.yaw_damping)
         positive("surge_ramp", self.surge_ramp)
         if len(self.du_max) != NU:
@@ -99,8 +103,8 @@ class FallbackConfig:
                         **overrides: object) -> FallbackConfig:
         """Limits, increment limits and budget (``budget_fraction`` x the control period)
         from a ``DualMPCConfig``; ``overrides`` replace any other field."""
-        if not (math.isfinite(budget_fraction) and budget_fraction > 0):
-            raise FallbackConfigError(f"budget_fraction must be finite and > 0, got {budget_fraction!r}")
+        if not budget_fraction > 0:
+            raise FallbackConfigError(f"budget_fraction must be > 0 (inf: no time check), got {budget_fraction!r}")
         kwargs: dict[str, object] = dict(budget_s=budget_fraction * config.horizon.period, limits=config.limits,
                                          du_max=tuple(float(d) for d in config.du_max),
                                          surge_ramp=float(config.du_max[0]))
