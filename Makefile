@@ -19,8 +19,11 @@ $(STAMP): requirements.txt $(PKG_FILES)
 	    $(foreach p,$(PACKAGES),-e ./$(p))
 	@touch $(STAMP)
 
+# Case I as the distributed system: one process per node over DDS (lockstep), recorded to
+# $(OUT)/case1_run/bag, analysed; prints the summary table and the path of report.html.
 demo: setup
-	$(VENV)/bin/usv-formation sim scenarios/case1_sinusoid.yaml --out $(OUT)/case1_sim
+	rm -rf $(OUT)/case1_run
+	$(VENV)/bin/usv-formation run scenarios/case1_sinusoid.yaml --out $(OUT)/case1_run
 
 # Headless chromium for tests/test_report_browser.py (report.html in a real browser).
 # Idempotent: nothing happens when /usr/bin/chromium exists; without root (or sudo -n)

@@ -25,9 +25,10 @@ API (used by ``run`` and by ``replay``):
 - ``read_samples(reader, scenario) -> BagSamples``: every sample by vessel and step, with
   the messages' publish (wall) times;
 - ``timeseries_from_samples(samples, scenario)`` and the shortcut
-  ``timeseries_from_bag(reader, scenario) -> Timeseries``: rows for steps 0, 1, ... up to the
-  first step that misses a sample of some vessel (a damaged or interrupted bag gives its
-  complete prefix; ``BagSamples.complete_steps()`` says how many);
+  ``timeseries_from_bag(reader, scenario) -> Timeseries``: rows for the contiguous steps
+  from the first one with every vessel's samples up to the next one missing some
+  (``BagSamples.complete_range()``): all steps of a complete run, the complete prefix of
+  a damaged or interrupted bag;
 - ``loop_timing(samples, scenario)``: control-loop timing from the publish times (period
   jitter, deadline misses, odometry-to-thrust latency), the ``--realtime`` extras.
 
@@ -168,15 +169,27 @@ class BagSamples:
     truncated: bool = False
     damage: str = ""
 
+    def is_complete(self, k: int) -> bool:
+        """Every vessel has all its samples of step k."""
+        return all(k in s.odom and k in s.thrust and k in s.disturbance and k in s.records
+                   for s in self.vessels.values())
+
+    def complete_range(self) -> range:
+        """The steps tabulated: from the first complete step up to (excluding) the next
+        incomplete one. A lockstep run gives ``range(steps)``; a bag cut short (recorder
+        killed) its complete prefix; nodes started by hand whose first samples the
+        recorder missed start later."""
+        steps = self.scenario.steps
+        first = next((k for k in range(steps) if self.is_complete(k)), steps)
+        end = first
+        while end < steps and self.is_complete(end):
+            end += 1
+        return range(first, end)
+
     def complete_steps(self) -> int:
         """Number of leading steps 0..n-1 for which every vessel has all its samples."""
-        n = 0
-        steps = self.scenario.steps
-        while n < steps and all(
-                n in s.odom and n in s.thrust and n in s.disturbance and n in s.records
-                for s in self.vessels.values()):
-            n += 1
-        return n
+        r = self.complete_range()
+        return len(r) if r.start == 0 else 0
 
 
 def _topics(scenario: Scenario) -> dict[str, tuple[str, str]]:
@@ -250,12 +263,12 @@ def read_samples(reader, scenario: Scenario) -> BagSamples:
 
 
 def timeseries_from_samples(samples: BagSamples, scenario: Scenario | None = None) -> Timeseries:
-    """The rows of ``sim`` for the complete leading steps (``BagSamples.complete_steps``)."""
+    """The rows of ``sim`` for the steps of ``BagSamples.complete_range()``."""
     sc = scenario or samples.scenario
     leader = sc.leader.id
     limits = sc.limits.thrust
     table = Timeseries()
-    for k in range(samples.complete_steps()):
+    for k in samples.complete_range():
         leader_state = samples.vessels[leader].odom[k]
         for v in sc.vessels:
             s = samples.vessels[v.id]

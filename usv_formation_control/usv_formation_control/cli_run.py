@@ -22,6 +22,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.set)  # ScenarioError -> exit 2 in cli.main
+    if args.plan_only:
+        return plan_only(scenario, Path(args.out), args.realtime)
     options = RunOptions(out=Path(args.out), realtime=args.realtime, domain_id=args.domain_id,
                          network=args.network, timeout_s=args.timeout_s)
     result = run_scenario(scenario, options)
@@ -32,6 +34,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     if result.exit_code != 0:
         print(f"usv-formation run: {'error: ' if result.exit_code != 130 else ''}{result.reason}", file=sys.stderr)
     return result.exit_code
+
+
+def plan_only(scenario, out: Path, realtime: bool) -> int:
+    """Write scenario.yaml and params/ for nodes started by hand, print their commands."""
+    from .orchestrator import node_commands, plan_run, write_plan
+
+    plan = plan_run(scenario, out, realtime, start_when_matched=True)
+    out.mkdir(parents=True, exist_ok=True)
+    write_plan(plan, out)
+    print(f"# {len(plan.nodes)} nodes of {scenario.name}. Start them in this order (plants last: they start "
+          "stepping as soon as their odometry subscribers are matched).")
+    print("# On a ROS 2 install (after `colcon build` and sourcing install/setup.bash), one terminal each:")
+    for line in node_commands(plan, out, ros2_run=True):
+        print(line)
+    print("# Here, with the console scripts:")
+    for line in node_commands(plan, out, ros2_run=False):
+        print(line)
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,4 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="discover peers on the subnet (default: localhost only)")
     p.add_argument("--timeout-s", type=float, default=60.0, metavar="S",
                    help="limit for connecting the graph and for a run without progress (default 60 s)")
+    p.add_argument("--plan-only", action="store_true",
+                   help="only write DIR/scenario.yaml and DIR/params/<node>.yaml (plants start when matched) "
+                        "and print each node's command line, for starting the nodes by hand")
     p.set_defaults(func=cmd_run)

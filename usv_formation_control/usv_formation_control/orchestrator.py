@@ -168,8 +168,12 @@ def _ctrl_name(role: str) -> str:
     return nc.NODE_LEADER if role == "leader" else nc.NODE_FOLLOWER
 
 
-def plan_run(scenario: Scenario, out: Path, realtime: bool = False) -> RunPlan:
-    """Nodes, params files and the expected graph of a run (ROS-free)."""
+def plan_run(scenario: Scenario, out: Path, realtime: bool = False, start_when_matched: bool = False) -> RunPlan:
+    """Nodes, params files and the expected graph of a run (ROS-free).
+
+    ``start_when_matched``: plants start by themselves once every planned odometry
+    subscriber is matched (for nodes started by hand); otherwise they wait for ``~/start``.
+    """
     sc = scenario
     out = Path(out)
     leader = sc.leader.id
@@ -198,7 +202,7 @@ def plan_run(scenario: Scenario, out: Path, realtime: bool = False) -> RunPlan:
     for v in sc.vessels:
         n_odom = len(next(lk for lk in links if lk.topic == topics.odom(v.id)).subscribers)
         cfg = nc.plant_config(sc, v.id, mode=mode, publish_clock=(v.id == leader), expected_odom_subscribers=n_odom,
-                              start_when_matched=False)
+                              start_when_matched=start_when_matched)
         nodes.append(NodeLaunch(f"{v.id}_{nc.NODE_PLANT}", "usv_plant_sim", "plant_node", f"/{v.id}", nc.NODE_PLANT,
                                 "plant", v.id, dataclass_to_params_yaml({plant[v.id]: cfg})))
     for v in sc.vessels:
@@ -223,6 +227,20 @@ def plan_run(scenario: Scenario, out: Path, realtime: bool = False) -> RunPlan:
     nodes.insert(0, NodeLaunch(rec_name, "usv_formation_control", "recorder_node", "/", nc.NODE_RECORDER,
                                "recorder", None, rec_yaml))
     return RunPlan(sc, tuple(nodes), tuple(links), realtime)
+
+
+def node_commands(plan: RunPlan, out: Path, ros2_run: bool = True) -> list[str]:
+    """The command line of each node: ``ros2 run pkg exe --ros-args ...`` or the console script."""
+    lines = []
+    # Plants last: they start once matched, by then the other links are matched too.
+    order = {"recorder": 0, "controller": 1, "plant": 2}
+    for n in sorted(plan.nodes, key=lambda n: order[n.role]):
+        args = (f"--ros-args -r __ns:={n.namespace} -r __node:={n.node_name} "
+                f"--params-file {out / 'params' / (n.name + '.yaml')}")
+        exe = f"ros2 run {n.package} {n.executable}" if ros2_run else str(
+            find_executable(n.package, n.executable) or n.executable)
+        lines.append(f"{exe} {args}")
+    return lines
 
 
 def write_plan(plan: RunPlan, out: Path) -> None:
