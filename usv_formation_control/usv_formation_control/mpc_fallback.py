@@ -135,18 +135,33 @@ class FallbackOutput:
     total_failures: int
 
 
-def _finite_vector(values: object, n: int | None = None) -> np.ndarray | None:
+def _floats(values: object) -> list[float] | None:
+    """``values`` as a flat list of floats, or None if it is not a numeric vector."""
+    if isinstance(values, np.ndarray) and values.dtype == np.float64:
+        return values.reshape(-1).tolist()
     try:
-        arr = np.asarray(values, dtype=float).reshape(-1)
+        return np.asarray(values, dtype=float).reshape(-1).tolist()
     except (TypeError, ValueError, OverflowError):
         return None
-    if (n is not None and arr.shape != (n,)) or arr.size == 0 or not np.all(np.isfinite(arr)):
+
+
+def _finite_pair(values: object) -> tuple[float, float] | None:
+    v = _floats(values)
+    if v is None or len(v) != NU or not (math.isfinite(v[0]) and math.isfinite(v[1])):
         return None
-    return arr
+    return v[0], v[1]
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return hi if x > hi else (lo if x < lo else x)
 
 
 class MPCFallback:
-    """``step(ok, solve_time_s, plan, tau_applied, state) -> FallbackOutput`` once per control step."""
+    """``step(ok, solve_time_s, plan, tau_applied, state) -> FallbackOutput`` once per control step.
+
+    The step runs on Python floats (a few microseconds; numpy's per-call overhead on
+    2-vectors would cost more than the arithmetic).
+    """
 
     def __init__(self, config: FallbackConfig = FallbackConfig()) -> None:
         self.config = config
@@ -154,35 +169,37 @@ class MPCFallback:
         """Failed steps since construction (``reset`` keeps it)."""
         self.failures_by_reason: Counter[str] = Counter()
         self.mode_counts: Counter[str] = Counter({m: 0 for m in MODES})
+        lim = config.limits
+        self._lo = (lim.tau_u_min, lim.tau_r_min)
+        self._hi = (lim.tau_u_max, lim.tau_r_max)
+        self._du = (float(config.du_max[0]), float(config.du_max[1]))
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan and the consecutive count (simulation-time jump, new run)."""
-        self._plan: np.ndarray | None = None
+        self._plan: list[float] | None = None
         self.consecutive_failures = 0
         self.mode = MODE_MPC
         self.status = MODE_MPC
 
-    def _failure_reason(self, ok: bool, solve_time_s: float, plan: np.ndarray | None, status: str) -> str:
+    def _failure_reason(self, ok: bool, solve_time_s: float, plan: list[float] | None, status: str) -> str:
         if not ok:
             return status if status and status != "solved" else "solver_failed"
-        if not (math.isfinite(solve_time_s) and solve_time_s <= self.config.budget_s):
+        if not solve_time_s <= self.config.budget_s:  # NaN is late too
             return f"over_budget {solve_time_s:.3g} s > {self.config.budget_s:.3g} s"
-        if plan is None or plan.size < NU or plan.size % NU:
+        if plan is None or len(plan) < NU or len(plan) % NU or not all(map(math.isfinite, plan)):
             return "invalid_plan"
         return ""
 
-    def stop_law(self, tau_applied: np.ndarray, state: np.ndarray | None) -> np.ndarray:
-        """The stop law's thrust before the final increment/limit clip (module docstring)."""
+    def stop_law(self, tau_applied: tuple[float, float], state: object) -> tuple[float, float]:
+        """The stop law's thrust (tau_u N, tau_r N m) before the final increment/limit clip
+        (module docstring); ``tau_applied`` must be finite."""
         cfg, lim = self.config, self.config.limits
-        target_u = min(max(0.0, lim.tau_u_min), lim.tau_u_max)
-        tau_u = tau_applied[0] - min(max(tau_applied[0] - target_u, -cfg.surge_ramp), cfg.surge_ramp)
-        r = 0.0
-        if state is not None:
-            x = _finite_vector(state)
-            r = float(x[5]) if x is not None and x.size >= 6 else 0.0
-        tau_r = min(max(-cfg.yaw_damping * r, lim.tau_r_min), lim.tau_r_max)
-        return np.array([tau_u, tau_r])
+        target_u = _clip(0.0, lim.tau_u_min, lim.tau_u_max)
+        tau_u = tau_applied[0] - _clip(tau_applied[0] - target_u, -cfg.surge_ramp, cfg.surge_ramp)
+        x = None if state is None else _floats(state)
+        r = x[5] if x is not None and len(x) >= 6 and math.isfinite(x[5]) else 0.0
+        return tau_u, _clip(-cfg.yaw_damping * r, lim.tau_r_min, lim.tau_r_max)
 
     def step(self, ok: bool, solve_time_s: float, plan: np.ndarray | None, tau_applied: np.ndarray,
              state: np.ndarray | None, *, tau_base: np.ndarray | None = None, status: str = "") -> FallbackOutput:
@@ -197,19 +214,20 @@ class MPCFallback:
             u_mpc + compensation (eq. 39). Default: ``tau_applied``.
         status: the solver's status word for the report (e.g. ``infeasible``).
         """
-        cfg, lim = self.config, self.config.limits
-        applied = np.asarray(tau_applied, dtype=float).reshape(-1)
-        prev = lim.clamp(applied if applied.shape == (NU,) else np.zeros(NU))  # finite, within limits
-        base = _finite_vector(tau_base, NU) if tau_base is not None else prev
-        base = prev if base is None else base
-        z = _finite_vector(plan) if plan is not None else None
+        cfg, lo, hi, dm = self.config, self._lo, self._hi, self._du
+        a = _floats(tau_applied)
+        a0, a1 = (a[0], a[1]) if a is not None and len(a) == NU else (0.0, 0.0)
+        # Previous applied thrust, finite and within the limits (ThrustLimits.clamp's rule).
+        p0 = _clip(a0 if math.isfinite(a0) else 0.0, lo[0], hi[0])
+        p1 = _clip(a1 if math.isfinite(a1) else 0.0, lo[1], hi[1])
+        base = (p0, p1) if tau_base is None else (_finite_pair(tau_base) or (p0, p1))
+        z = None if plan is None else _floats(plan)
         reason = self._failure_reason(bool(ok), float(solve_time_s), z, status)
         if not reason:
             self.consecutive_failures = 0
-            self._plan = z.copy()
-            with np.errstate(over="ignore"):  # 1e308 + 1e308 = inf is clipped below
-                tau = base + z[:NU]
-            mode, text = MODE_MPC, MODE_MPC
+            self._plan = z
+            t0, t1 = base[0] + z[0], base[1] + z[1]  # may overflow to inf; clipped below
+            mode = text = MODE_MPC
         else:
             self.consecutive_failures += 1
             self.total_failures += 1
@@ -217,21 +235,20 @@ class MPCFallback:
             j = self.consecutive_failures
             if j <= cfg.max_shifted_steps and self._plan is not None:
                 du = self._plan[NU * j:NU * (j + 1)]
-                du = du if du.size == NU else np.zeros(NU)  # beyond the control horizon: hold
-                with np.errstate(over="ignore"):
-                    tau = base + du
+                d0, d1 = du if len(du) == NU else (0.0, 0.0)  # beyond the control horizon: hold
+                t0, t1 = base[0] + d0, base[1] + d1
                 mode = MODE_SHIFTED
                 text = f"shifted plan {j}/{cfg.max_shifted_steps} ({reason})"
             else:
                 self._plan = None  # stale now; the next good solve brings a new one
-                mode, tau = MODE_STOP, self.stop_law(prev, state)
+                (t0, t1), mode = self.stop_law((p0, p1), state), MODE_STOP
                 text = f"stop law ({j} consecutive failures, last: {reason})"
-        du_max = np.asarray(cfg.du_max, dtype=float)
         # Increment limit first, thrust limits last: the limits win if both cannot hold.
-        tau = np.clip(np.clip(tau, prev - du_max, prev + du_max), lim.lower, lim.upper)
+        t0 = _clip(_clip(t0, p0 - dm[0], p0 + dm[0]), lo[0], hi[0])
+        t1 = _clip(_clip(t1, p1 - dm[1], p1 + dm[1]), lo[1], hi[1])
         self.mode, self.status = mode, text
         self.mode_counts[mode] += 1
-        return FallbackOutput(tau=tau, mode=mode, status=text, reason=reason,
+        return FallbackOutput(tau=np.array([t0, t1]), mode=mode, status=text, reason=reason,
                               consecutive_failures=self.consecutive_failures, total_failures=self.total_failures)
 
     def status_items(self) -> dict[str, str]:
