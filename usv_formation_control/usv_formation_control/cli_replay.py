@@ -75,8 +75,80 @@ def cmd_play(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .cli import summary_table
+    from .replay import ByteProgress, ReplayInputError, replay
+
+    bag = Path(args.bag)
+    try:
+        result = replay(bag, Path(args.out), progress=ByteProgress(f"replay {bag.name}"),
+                        decoder=args.decoder)
+    except ReplayInputError as exc:
+        print(f"usv-formation replay: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(summary_table(result.metrics))
+    print(f"replayed {result.steps} steps in {result.wall_s:.2f} s; wrote {args.out}/metrics.json, "
+          "timeseries.csv, figures/, report.html, scenario.yaml")
+    info = result.truncated
+    if info is not None:
+        print(f"usv-formation replay: warning: bag truncated: no data from t = {info['from_t']:.3f} s "
+              f"on ({info['reason']})", file=sys.stderr)
+        return EXIT_TRUNCATED
+    return EXIT_OK
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from .verify import TOLERANCE, VerifyInputError, verify
+
+    try:
+        result = verify(Path(args.bag))
+    except VerifyInputError as exc:
+        print(f"usv-formation verify: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    steps = sum(c.steps for c in result.controllers)
+    who = ", ".join(f"{c.vessel} {c.role} ({c.steps} steps, {c.params_source})" for c in result.controllers)
+    div = result.first_divergence
+    if div is None and not result.problems:
+        err = max(c.max_thrust_error for c in result.controllers)
+        print(f"verify: OK: {len(result.controllers)} controllers reproduce their {steps} recorded steps "
+              f"within {TOLERANCE:g} (largest thrust difference {err:.3g}): {who}; {result.wall_s:.1f} s")
+        if result.truncated:
+            print(f"usv-formation verify: warning: bag truncated, only its readable part was verified "
+                  f"({result.damage})", file=sys.stderr)
+            return EXIT_TRUNCATED
+        return EXIT_OK
+    print(f"verify: re-ran {steps} steps: {who}")
+    for p in result.problems:
+        print(f"verify: {p}")
+    if div is not None:
+        print(f"usv-formation verify: FAILED: first diverging output at {div.describe()}")
+    else:
+        print(f"usv-formation verify: FAILED: {result.problems[0]}")
+    return EXIT_FAILED
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``play`` (and, once their modules exist, ``replay`` and ``verify``)."""
+    """Add ``replay``, ``verify`` and ``play``."""
+    p = sub.add_parser(
+        "replay", help="analysis of a recorded bag (or bare .mcap), no ROS needed",
+        description="Write metrics.json, timeseries.csv, figures/, report.html and scenario.yaml "
+                    "of a run's bag into --out, without ROS. A damaged or truncated bag is "
+                    "analysed up to its last readable message.",
+        epilog=_EPILOG)
+    p.add_argument("bag", help="rosbag2 directory or .mcap file")
+    p.add_argument("--out", required=True, help="output directory (nothing is written elsewhere)")
+    p.add_argument("--decoder", choices=("fast", "mcap_ros2", "rosbags"), default="fast",
+                   help="CDR decoding: fast (default: struct decoders of the analysed types, "
+                        "checked against the generic ones in the tests) or a generic decoder")
+    p.set_defaults(func=cmd_replay)
+    p = sub.add_parser(
+        "verify", help="re-run the recorded controllers on their recorded inputs and compare",
+        description="Rebuild each controller from its parameters in the bag, step it on its "
+                    "recorded inputs and check that it reproduces its recorded thrust and "
+                    "telemetry (floats within 1e-9). Prints the first diverging step and field.",
+        epilog=_EPILOG)
+    p.add_argument("bag", help="rosbag2 directory or .mcap file")
+    p.set_defaults(func=cmd_verify)
     p = sub.add_parser(
         "play", help="republish a bag into a live ROS 2 graph with its recorded timing",
         description="Republish the recorded topics (raw CDR) with their recorded timing "

@@ -1,0 +1,394 @@
+"""``usv-formation replay BAG --out DIR``: the analysis of ``sim`` and ``run`` from a bag alone.
+
+No ROS is needed: the bag is read by ``bag.reader`` (mcap + mcap_ros2 or rosbags, CRCs of
+chunks and attachments checked), the scenario comes from its ``scenario.yaml``
+attachment, the table from ``bag_timeseries.timeseries_from_bag`` (the code ``run``
+uses), and ``cli.write_analysis`` writes ``metrics.json``, ``timeseries.csv``,
+``figures/`` and ``report.html`` (plus ``scenario.yaml``), so a complete bag gives the
+files ``run`` wrote, byte for byte.
+
+A damaged bag (recorder killed, file cut short, a chunk whose CRC fails) is analysed up
+to its last readable message. The table then ends at the last step for which every
+vessel has all its samples, and ``metrics.json`` gets
+
+    "truncated": {"from_t": <first missing step time, s>, "reason": <one line>,
+                  "last_message_t": <log time of the last readable message, s>}
+
+which the report shows as a banner. The same happens, with its own reason, when the
+recording is intact but ends before the scenario's ``duration_s`` (a stopped run).
+A realtime run's bag (``usv_formation`` metadata ``mode: realtime``) also gets the
+``loop_timing`` section that ``run`` adds.
+
+Nothing is written outside ``out`` and nothing is created when the input is not a bag
+(:class:`ReplayInputError`, one line, exit 2 at the CLI).
+"""
+
+from __future__ import annotations
+
+import struct
+import sys
+import time
+from collections import namedtuple
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, TextIO
+
+from .bag import msg_definitions
+from .bag.reader import BagError, BagMessage, BagReader, BagRecord, open_bag
+
+
+class ReplayInputError(ValueError):
+    """Not a bag, or a bag without what an analysis needs (scenario, topics): one line."""
+
+
+class ByteProgress:
+    """Progress of reading a bag on stderr, in bytes: a redrawn line on a terminal, a
+    line per 10 % otherwise; silent for small bags (under ``min_bytes``)."""
+
+    def __init__(self, label: str, stream: TextIO = sys.stderr, min_bytes: int = 8 << 20) -> None:
+        self.label, self.stream, self.min_bytes = label, stream, min_bytes
+        self.tty = stream.isatty()
+        self._decile = -1
+        self._last = 0
+        self._pass = 1
+        self._start = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        if total < self.min_bytes:
+            return
+        if done < self._last:  # a new pass over the file (samples, then publish times)
+            self._pass += 1
+            self._decile = -1
+        self._last = done
+        frac = min(1.0, done / total) if total else 1.0
+        wall = time.perf_counter() - self._start
+        text = (f"{self.label}: pass {self._pass}: {100 * frac:3.0f} % of {total / 1e6:.1f} MB "
+                f"({wall:.1f} s)")
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if done >= total else ""))
+            self.stream.flush()
+        elif int(frac * 10) > self._decile:
+            self._decile = int(frac * 10)
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+
+# --- fast CDR decoding of the analysed types ----------------------------------------------
+#
+# The generic decoders (mcap_ros2, rosbags) are pure Python and walk every field: about
+# 50-100 us per message here, i.e. 12-25 s for the 227 000 messages a 1-hour run's analysis
+# reads, most of it spent on the two 36-element covariance arrays of every Odometry. The
+# analysis needs a handful of fields of three fixed types, so these decoders read exactly
+# those with precompiled ``struct`` formats, skip the rest by its size, and return objects
+# with the generic decoders' attribute names (``msg.pose.pose.position.x``). They are used
+# only when the bag's embedded schema is the installed definition of the type (else the
+# reader's generic decoder runs); tests compare them with mcap_ros2 and rosbags field by
+# field. CDR (XCDR1, as rmw writes it): a 4-byte encapsulation header (byte 1: 1 = little
+# endian), then fields aligned to their size relative to the end of that header.
+
+
+# Decoded (sub)messages: named tuples, cheap to build, with the generic decoders' names.
+Time = namedtuple("Time", "sec nanosec")
+Header = namedtuple("Header", "stamp frame_id")
+Vector3 = namedtuple("Vector3", "x y z")
+Quaternion = namedtuple("Quaternion", "x y z w")
+Pose = namedtuple("Pose", "position orientation")
+Twist = namedtuple("Twist", "linear angular")
+PoseWithCovariance = namedtuple("PoseWithCovariance", "pose")
+TwistWithCovariance = namedtuple("TwistWithCovariance", "twist")
+Odometry = namedtuple("Odometry", "header child_frame_id pose twist")
+Wrench = namedtuple("Wrench", "force torque")
+WrenchStamped = namedtuple("WrenchStamped", "header wrench")
+KeyValue = namedtuple("KeyValue", "key value")
+DiagnosticStatus = namedtuple("DiagnosticStatus", "level name message hardware_id values")
+DiagnosticArray = namedtuple("DiagnosticArray", "header status")
+
+_LE = (struct.Struct("<I").unpack_from, struct.Struct("<iI").unpack_from, struct.Struct("<6d").unpack_from,
+       struct.Struct("<7d").unpack_from)
+_BE = (struct.Struct(">I").unpack_from, struct.Struct(">iI").unpack_from, struct.Struct(">6d").unpack_from,
+       struct.Struct(">7d").unpack_from)
+
+
+class CdrError(ValueError):
+    """Serialized bytes that do not hold the expected message."""
+
+
+def _header(data: bytes, u32: Callable, time_: Callable) -> tuple[Header, int]:
+    """std_msgs/Header at the start of the payload: (header, position after it)."""
+    sec, nanosec = time_(data, 4)
+    (n,) = u32(data, 12)
+    end = 16 + n
+    if n and (end > len(data) or data[end - 1] != 0):
+        raise CdrError("header.frame_id overruns the message or is not NUL-terminated")
+    return Header(Time(sec, nanosec), data[16:end - 1].decode() if n else ""), end
+
+
+def decode_odometry(data: bytes) -> Odometry:
+    """nav_msgs/Odometry: header, child_frame_id, pose.pose, twist.twist (the covariances
+    are skipped and not returned)."""
+    u32, time_, d6, d7 = _LE if data[1] == 1 else _BE
+    header, pos = _header(data, u32, time_)
+    pos += -pos % 4  # positions count from the payload start at 4: "-pos % 4" aligns alike
+    (n,) = u32(data, pos)
+    pos += 4
+    end = pos + n
+    if n and (end > len(data) or data[end - 1] != 0):
+        raise CdrError("child_frame_id overruns the message or is not NUL-terminated")
+    child = data[pos:end - 1].decode() if n else ""
+    pos = end + (-(end - 4) % 8)
+    px, py, pz, qx, qy, qz, qw = d7(data, pos)
+    pos += 7 * 8 + 36 * 8
+    lx, ly, lz, ax, ay, az = d6(data, pos)
+    if pos + 6 * 8 + 36 * 8 > len(data):
+        raise CdrError("Odometry ends inside its twist covariance")
+    return Odometry(header, child,
+                    PoseWithCovariance(Pose(Vector3(px, py, pz), Quaternion(qx, qy, qz, qw))),
+                    TwistWithCovariance(Twist(Vector3(lx, ly, lz), Vector3(ax, ay, az))))
+
+
+def decode_wrench_stamped(data: bytes) -> WrenchStamped:
+    """geometry_msgs/WrenchStamped."""
+    u32, time_, d6, _ = _LE if data[1] == 1 else _BE
+    header, pos = _header(data, u32, time_)
+    fx, fy, fz, tx, ty, tz = d6(data, pos + (-(pos - 4) % 8))
+    return WrenchStamped(header, Wrench(Vector3(fx, fy, fz), Vector3(tx, ty, tz)))
+
+
+def decode_diagnostic_array(data: bytes) -> DiagnosticArray:
+    """diagnostic_msgs/DiagnosticArray (``level`` as an int).
+
+    The inner loop is kept to a minimum of operations (a status carries ~25 key-values,
+    50 strings): strings are not checked one by one; instead the parse must end exactly
+    at the end of the payload (up to the 0-3 bytes DDS pads it with), which a misread
+    length cannot do by accident."""
+    u32, time_, _, _ = _LE if data[1] == 1 else _BE
+    header, pos = _header(data, u32, time_)
+    pos += -pos % 4
+    (count,) = u32(data, pos)
+    pos += 4
+    status = []
+    for _ in range(count):
+        level = data[pos]
+        pos += 1 + (-(pos + 1) % 4)
+        (n,) = u32(data, pos)
+        name = data[pos + 4:pos + 3 + n].decode()
+        pos += 4 + n
+        pos += -pos % 4
+        (n,) = u32(data, pos)
+        message = data[pos + 4:pos + 3 + n].decode()
+        pos += 4 + n
+        pos += -pos % 4
+        (n,) = u32(data, pos)
+        hardware_id = data[pos + 4:pos + 3 + n].decode()
+        pos += 4 + n
+        pos += -pos % 4
+        (m,) = u32(data, pos)
+        pos += 4
+        values = []
+        append = values.append
+        for _ in range(m):
+            pos += -pos % 4
+            (n,) = u32(data, pos)
+            key = data[pos + 4:pos + 3 + n].decode()
+            pos += 4 + n
+            pos += -pos % 4
+            (n,) = u32(data, pos)
+            append(KeyValue(key, data[pos + 4:pos + 3 + n].decode()))
+            pos += 4 + n
+        status.append(DiagnosticStatus(level, name, message, hardware_id, values))
+    if not len(data) - 3 <= pos <= len(data):
+        raise CdrError(f"DiagnosticArray parse ends at byte {pos} of {len(data)}")
+    return DiagnosticArray(header, status)
+
+
+FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
+    "nav_msgs/msg/Odometry": decode_odometry,
+    "geometry_msgs/msg/WrenchStamped": decode_wrench_stamped,
+    "diagnostic_msgs/msg/DiagnosticArray": decode_diagnostic_array,
+}
+
+
+class FastReader:
+    """A :class:`BagReader` seen through the fast decoders, for ``bag_timeseries``.
+
+    ``messages(topics)`` reads ``records(topics)`` of the wrapped reader (its chunk CRC
+    checks and damage handling unchanged) and decodes them with ``FAST_DECODERS`` when
+    every requested type has one and the bag's schema text is the installed definition;
+    otherwise it is the reader's own ``messages``. A message that does not decode ends the stream as damage, as in
+    the reader. The records of the last ``messages`` call are kept, so that a following
+    ``records`` call over a subset of its topics (``read_samples``'s second pass for the
+    publish times) does not read the file again.
+    """
+
+    def __init__(self, reader: BagReader) -> None:
+        self.reader = reader
+        self.path = reader.path
+        self._damage: tuple[str, int | None] | None = None
+        self._cache: tuple[frozenset[str], list[BagRecord]] | None = None
+        schemas = reader.schemas
+        self._fast: dict[str, Callable[[bytes], Any]] = {}
+        for type_name, decoder in FAST_DECODERS.items():
+            try:
+                if schemas.get(type_name) == msg_definitions.schema_text(type_name):
+                    self._fast[type_name] = decoder
+            except Exception:  # noqa: BLE001 (definition not installed: generic decoding)
+                continue
+
+    # The attributes read_samples and replay use.
+    def topics(self) -> dict[str, str]:
+        return self.reader.topics()
+
+    def topic_info(self) -> dict[str, Any]:
+        return self.reader.topic_info()
+
+    def attachments(self) -> list[Any]:
+        return self.reader.attachments()
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return self.reader.metadata()
+
+    @property
+    def fast_types(self) -> list[str]:
+        return sorted(self._fast)
+
+    @property
+    def truncated(self) -> bool:
+        return self.reader.truncated or self._damage is not None
+
+    @property
+    def damage(self) -> str:
+        return self.reader.damage or (self._damage[0] if self._damage else "")
+
+    @property
+    def truncated_at_ns(self) -> int | None:
+        return self.reader.truncated_at_ns if self.reader.truncated else (
+            self._damage[1] if self._damage else None)
+
+    @property
+    def end_time_ns(self) -> int | None:
+        return self.reader.end_time_ns
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        wanted = None if topics is None else frozenset(topics)
+        types = self.reader.topics()
+        if any(types[t] not in self._fast for t in (wanted or types) if t in types):
+            # A type without a fast decoder (or with another definition): the reader's path.
+            self._cache = None
+            yield from self.reader.messages(wanted)
+            return
+        keep: list[BagRecord] = []
+        last_ns: int | None = None
+        for rec in self.reader.records(wanted):
+            try:
+                value = self._fast[rec.type_name](rec.data)
+            except Exception as exc:  # noqa: BLE001 (corrupt CDR is damage, as in the reader)
+                self._damage = (f"message on {rec.topic} at log time {rec.log_time_ns} ns does not "
+                                f"decode: {type(exc).__name__}: {exc}", last_ns)
+                break
+            keep.append(rec)
+            last_ns = rec.log_time_ns
+            yield BagMessage(rec.topic, rec.log_time_ns, value)
+        self._cache = (wanted if wanted is not None else frozenset(types), keep)
+
+    def records(self, topics: Iterable[str] | None = None) -> Iterator[BagRecord]:
+        wanted = None if topics is None else frozenset(topics)
+        if self._cache is not None and wanted is not None and wanted <= self._cache[0]:
+            yield from (r for r in self._cache[1] if r.topic in wanted)
+            return
+        yield from self.reader.records(wanted)
+
+
+@dataclass
+class ReplayResult:
+    metrics: dict[str, Any]
+    steps: int
+    """Complete control steps in the table."""
+    truncated: dict[str, Any] | None
+    """``metrics["truncated"]`` (None for a complete recording)."""
+    wall_s: float
+
+
+DECODERS = ("fast", "mcap_ros2", "rosbags")
+"""``fast``: :class:`FastReader` over the mcap_ros2 reader (default); the others: the
+reader's generic decoders only (slower, for cross-checks)."""
+
+
+def open_input(bag: str | Path, progress: Callable[[int, int], None] | None = None,
+               decoder: str = "fast") -> BagReader | FastReader:
+    """``open_bag`` (+ :class:`FastReader`) with its one-line reason as :class:`ReplayInputError`."""
+    if decoder not in DECODERS:
+        raise ReplayInputError(f"decoder {decoder!r} not in {DECODERS}")
+    try:
+        reader = open_bag(bag, progress=progress, decoder="mcap_ros2" if decoder == "fast" else decoder)
+    except BagError as exc:
+        raise ReplayInputError(str(exc)) from None
+    return FastReader(reader) if decoder == "fast" else reader
+
+
+def truncation_info(reader: BagReader | FastReader, steps_done: int, scenario: Any) -> dict[str, Any] | None:
+    """``metrics["truncated"]`` for a table of ``steps_done`` complete steps, or None if the
+    recording covers the whole scenario and the bag is intact."""
+    from usv_formation_msgs_py.frames import step_time
+
+    h = scenario.control_period_s
+    if not reader.truncated and steps_done >= scenario.steps:
+        return None
+    if reader.truncated:
+        reason = reader.damage or "bag is damaged"
+    else:
+        end = reader.end_time_ns
+        reason = (f"the recording ends after {steps_done} of {scenario.steps} steps "
+                  f"(last message at {end / 1e9:.3f} s)" if end is not None else
+                  f"the recording has {steps_done} of {scenario.steps} steps")
+    info: dict[str, Any] = {"from_t": step_time(steps_done, h), "reason": reason}
+    last = reader.truncated_at_ns if reader.truncated else reader.end_time_ns
+    info["last_message_t"] = None if last is None else last / 1e9
+    return info
+
+
+def run_mode(reader: BagReader | FastReader) -> str:
+    """``lockstep`` or ``realtime`` from the bag's ``usv_formation`` metadata record (the
+    recorder of ``run`` writes it; ``lockstep`` when absent)."""
+    value = reader.metadata().get("usv_formation", {}).get("mode", "lockstep")
+    return value.strip('"') if isinstance(value, str) else "lockstep"
+
+
+def replay(bag: str | Path, out: str | Path, progress: Callable[[int, int], None] | None = None,
+           decoder: str = "fast") -> ReplayResult:
+    """Analyse ``bag`` into ``out`` (see the module docstring).
+
+    :raises ReplayInputError: not a bag, no scenario attachment, none of the run's topics.
+    """
+    from .bag_timeseries import (BagContentError, loop_timing, read_samples, scenario_from_bag,
+                                 scenario_text_from_bag, timeseries_from_samples)
+    from .cli import write_analysis
+
+    start = time.perf_counter()
+    reader = open_input(bag, progress, decoder)
+    try:
+        scenario = scenario_from_bag(reader)
+        scenario_text = scenario_text_from_bag(reader)
+        samples = read_samples(reader, scenario)
+    except BagContentError as exc:
+        raise ReplayInputError(str(exc)) from None
+    table = timeseries_from_samples(samples, scenario)
+    steps = samples.complete_steps()
+    if steps == 0:
+        raise ReplayInputError(
+            f"{bag}: no complete control step in the bag"
+            + (f" ({reader.damage})" if reader.truncated else ""))
+    info = truncation_info(reader, steps, scenario)
+    extra: dict[str, Any] = {}
+    if run_mode(reader) == "realtime":
+        extra["loop_timing"] = loop_timing(samples, scenario)  # as ``run`` adds it
+    if info is not None:
+        extra["truncated"] = info
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scenario.yaml").write_text(scenario_text)
+    metrics = write_analysis(out, table, scenario, scenario_text, extra or None)
+    return ReplayResult(metrics, steps, info, time.perf_counter() - start)
+
+
+__all__ = ["ByteProgress", "DECODERS", "FAST_DECODERS", "FastReader", "ReplayInputError", "ReplayResult", "open_input", "replay",
+           "run_mode", "truncation_info"]
