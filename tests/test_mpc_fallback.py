@@ -144,28 +144,29 @@ class FailingAfter:
 
 
 def test_shifted_plan_matches_dual_mpcs_own_plan_memory():
-    """For failures 1..3 the fallback's thrust equals what DualMPC's _MPCStage does with
-    its shifted plan (a second implementation); from the 4th on DualMPC keeps shifting,
-    the fallback applies the stop law."""
+    """For failures 1..3 the fallback's thrust equals, bit for bit, what DualMPC's
+    _MPCStage does with its shifted plan (a second implementation), and in ``mpc`` mode
+    DualMPC's own thrust: wiring it in changes no result. From the 4th failure on DualMPC
+    keeps shifting, the fallback applies the stop law."""
     sc = load_scenario(ROOT / "scenarios" / "case1_sinusoid.yaml")
     p = sc.vessel_model
     x = sc.leader.state0
     mpc = DualMPC(p, sc.dual_mpc_config("leader"), x)
     mpc.controller2.solver = FailingAfter(mpc.controller2.solver, 10)
     plant = Plant(p, x, sc.disturbance)
-    fb = MPCFallback(FallbackConfig.from_controller(mpc.config, budget_s=10.0))  # no timing dependence here
+    fb = MPCFallback(FallbackConfig.from_controller(mpc.config, math.inf))  # no timing dependence here
     psi, modes = None, []
     for k in range(16):
         ref = curve_reference(p, sc.path, k * sc.control_period_s, psi)
         psi = float(ref.state[2])
         u_before, tau_before = mpc.u_mpc.copy(), mpc.tau_applied.copy()
         out = mpc.step(x, ref)
-        comp = out.tau - mpc.u_mpc                   # DualMPC back-calculates u_mpc = tau - comp
+        comp = mpc.observer.compensation()            # the value step() used (no update since)
         ok = mpc.controller2.solver.calls <= 10
         fo = fb.step(ok, out.solve_ms * 1e-3, mpc.controller2.plan if ok else None, tau_before, x,
-                     tau_base=u_before + comp)
+                     tau_base=u_before, compensation=comp)
         modes.append(fo.mode)
         if fo.mode != MODE_STOP:
-            assert fo.tau == pytest.approx(out.tau, abs=1e-9)
+            assert np.array_equal(fo.tau, out.tau), (k, fo.tau - out.tau)
         x = plant.step(out.tau)
     assert modes == [MODE_MPC] * 10 + [MODE_SHIFTED] * 3 + [MODE_STOP] * 3

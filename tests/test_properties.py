@@ -494,7 +494,8 @@ def test_mpc_fallback_sequences(cfg, events, tau0):
             consecutive += 1
             want = MODE_SHIFTED if consecutive <= 3 and have_plan else MODE_STOP
             have_plan = have_plan and want == MODE_SHIFTED
-        out = fb.step(kind != "fail", t, plan, tau, x, tau_base=base, status="infeasible" if kind == "fail" else "")
+        out = fb.step(kind != "fail", t, plan, tau, x, tau_base=base, compensation=None if base is None else -base,
+                      status="infeasible" if kind == "fail" else "")
         assert out.mode == want and out.consecutive_failures == consecutive
         assert np.all(np.isfinite(out.tau)) and np.all(lim.lower <= out.tau) and np.all(out.tau <= lim.upper)
         prev = np.asarray(tau, dtype=float)

@@ -3,12 +3,14 @@
 Once per control step the controller reports how its solve went; ``MPCFallback.step``
 returns the thrust to apply and the mode:
 
-- ``mpc``: the solve succeeded within ``budget_s``: its first increment is applied and
-  its increment sequence (the condensed MPC's decision vector z = [du_k, du_k+1, ...,
+- ``mpc``: the solve succeeded within ``budget_s``: its first increment is applied,
+  thrust = (tau_base + du_k) + compensation (DualMPC's order of operations, so wiring
+  it in changes no bit), and its increment sequence (the condensed MPC's decision vector z = [du_k, du_k+1, ...,
   du_k+Nc-1], NU = 2 entries each, eq. 21) is kept as the plan.
 - ``shifted_plan``: the j-th consecutive failure (solver status not solved, infeasible,
   a non-finite or malformed plan, or a solve slower than ``budget_s``) applies du_k0+j of
-  the last good plan (computed at step k0), for j = 1 .. ``max_shifted_steps`` (3).
+  the last good plan (computed at step k0), clipped to +-du_max like ``_MPCStage`` does,
+  for j = 1 .. ``max_shifted_steps`` (3).
   A late solution is treated as a failure and not kept: on a real-time loop it would have
   been applied late, and a solver that is always late is a fault to report.
 - ``stop``: more than ``max_shifted_steps`` consecutive failures (or a failure with no
@@ -202,7 +204,8 @@ class MPCFallback:
         return tau_u, _clip(-cfg.yaw_damping * r, lim.tau_r_min, lim.tau_r_max)
 
     def step(self, ok: bool, solve_time_s: float, plan: np.ndarray | None, tau_applied: np.ndarray,
-             state: np.ndarray | None, *, tau_base: np.ndarray | None = None, status: str = "") -> FallbackOutput:
+             state: np.ndarray | None, *, tau_base: np.ndarray | None = None,
+             compensation: np.ndarray | None = None, status: str = "") -> FallbackOutput:
         """One control step.
 
         ok: the solver reported success (``QPSolution.ok``; both QPs of a dual MPC step).
@@ -210,8 +213,10 @@ class MPCFallback:
         plan: the solution's increment sequence z [du_k, du_k+1, ...] (2 Nc entries).
         tau_applied: the thrust applied over the last period [N, N m].
         state: measured [x, y, psi, u, v, r] (the stop law uses r).
-        tau_base: the thrust the plan's increments are added to; for DualMPC
-            u_mpc + compensation (eq. 39). Default: ``tau_applied``.
+        tau_base: the input the plan's increments are added to; for DualMPC its
+            ``u_mpc`` (the MPC's own input memory). Default: ``tau_applied``.
+        compensation: added after the increment: DualMPC's disturbance compensation
+            -m d^ (eq. 39) [N, N m]. Default: none. Thrust = (tau_base + du) + compensation.
         status: the solver's status word for the report (e.g. ``infeasible``).
         """
         cfg, lo, hi, dm = self.config, self._lo, self._hi, self._du
@@ -221,12 +226,13 @@ class MPCFallback:
         p0 = _clip(a0 if math.isfinite(a0) else 0.0, lo[0], hi[0])
         p1 = _clip(a1 if math.isfinite(a1) else 0.0, lo[1], hi[1])
         base = (p0, p1) if tau_base is None else (_finite_pair(tau_base) or (p0, p1))
+        comp = (0.0, 0.0) if compensation is None else (_finite_pair(compensation) or (0.0, 0.0))
         z = None if plan is None else _floats(plan)
         reason = self._failure_reason(bool(ok), float(solve_time_s), z, status)
         if not reason:
             self.consecutive_failures = 0
             self._plan = z
-            t0, t1 = base[0] + z[0], base[1] + z[1]  # may overflow to inf; clipped below
+            t0, t1 = base[0] + z[0] + comp[0], base[1] + z[1] + comp[1]  # inf on overflow: clipped below
             mode = text = MODE_MPC
         else:
             self.consecutive_failures += 1
@@ -236,7 +242,8 @@ class MPCFallback:
             if j <= cfg.max_shifted_steps and self._plan is not None:
                 du = self._plan[NU * j:NU * (j + 1)]
                 d0, d1 = du if len(du) == NU else (0.0, 0.0)  # beyond the control horizon: hold
-                t0, t1 = base[0] + d0, base[1] + d1
+                d0, d1 = _clip(d0, -dm[0], dm[0]), _clip(d1, -dm[1], dm[1])
+                t0, t1 = base[0] + d0 + comp[0], base[1] + d1 + comp[1]
                 mode = MODE_SHIFTED
                 text = f"shifted plan {j}/{cfg.max_shifted_steps} ({reason})"
             else:
