@@ -30,7 +30,9 @@ def adaptive_state_weights(state_error: np.ndarray) -> np.ndarray:
     steps on floats and only the exponential in numpy (whose exp may differ from
     math.exp in the last bit).
     """
-    scaled = np.asarray(state_error, dtype=float).tolist()
-    scaled[2] *= HEADING_SCALE
-    neg_inv = [-(1.0 / e) if e > 0.0 else -math.inf for e in map(abs, scaled)]
-    return np.array([1.0 / (1.0 + x) for x in np.exp(np.array(neg_inv)).tolist()])
+    e0, e1, e2, e3, e4, e5 = np.asarray(state_error, dtype=float).tolist()
+    neg_inv = [-(1.0 / e) if e > 0.0 else -math.inf
+               for e in (abs(e0), abs(e1), abs(e2 * HEADING_SCALE), abs(e3), abs(e4), abs(e5))]
+    x0, x1, x2, x3, x4, x5 = np.exp(np.array(neg_inv)).tolist()
+    return np.array([1.0 / (1.0 + x0), 1.0 / (1.0 + x1), 1.0 / (1.0 + x2),
+                     1.0 / (1.0 + x3), 1.0 / (1.0 + x4), 1.0 / (1.0 + x5)])

@@ -72,15 +72,16 @@ class DisturbanceObserver:
             t0, t1 = (float(e) for e in tau_prev)
             u0, v0, r0 = self._nu_prev.tolist()
             u1, v1, r1 = nu.tolist()
-            # body_acceleration(p, nu, tau) with w = 0 at both ends of the period.
-            a0 = ((m22 * v0 * r0 - d11 * u0 + t0 + 0.0) / m11, (-m11 * u0 * r0 - d22 * v0 + 0.0) / m22,
-                  ((m11 - m22) * u0 * v0 - d33 * r0 + t1 + 0.0) / m33)
-            a1 = ((m22 * v1 * r1 - d11 * u1 + t0 + 0.0) / m11, (-m11 * u1 * r1 - d22 * v1 + 0.0) / m22,
-                  ((m11 - m22) * u1 * v1 - d33 * r1 + t1 + 0.0) / m33)
-            residual = [(n1 - n0) / h - 0.5 * (g0 + g1)
-                        for n0, n1, g0, g1 in zip((u0, v0, r0), (u1, v1, r1), a0, a1)]
-            self.estimate = np.array([dk * e + gk * res for dk, gk, e, res
-                                      in zip(self._decay_f, self._gain_f, self.estimate.tolist(), residual)])
+            e0, e1, e2 = self.estimate.tolist()
+            (k0, k1, k2), (g0, g1, g2) = self._decay_f, self._gain_f
+            # Residual nu' - (average of body_acceleration(p, nu, tau) with w = 0 at both ends).
+            res0 = (u1 - u0) / h - 0.5 * ((m22 * v0 * r0 - d11 * u0 + t0 + 0.0) / m11
+                                          + (m22 * v1 * r1 - d11 * u1 + t0 + 0.0) / m11)
+            res1 = (v1 - v0) / h - 0.5 * ((-m11 * u0 * r0 - d22 * v0 + 0.0) / m22
+                                          + (-m11 * u1 * r1 - d22 * v1 + 0.0) / m22)
+            res2 = (r1 - r0) / h - 0.5 * (((m11 - m22) * u0 * v0 - d33 * r0 + t1 + 0.0) / m33
+                                          + ((m11 - m22) * u1 * v1 - d33 * r1 + t1 + 0.0) / m33)
+            self.estimate = np.array([k0 * e0 + g0 * res0, k1 * e1 + g1 * res1, k2 * e2 + g2 * res2])
         self._nu_prev = nu
         return self.estimate.copy()
 
