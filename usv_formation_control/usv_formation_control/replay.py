@@ -9,7 +9,7 @@ files ``run`` wrote, byte for byte.
 
 A damaged bag (recorder killed, file cut short, a chunk whose CRC fails) is analysed up
 to its last readable message. The table then ends at the last step for which every
-vessel has all its samples, and ``metrics.json`` gets
+vessel has all its samples (``BagSamples.complete_range``), and ``metrics.json`` gets
 
     "truncated": {"from_t": <first missing step time, s>, "reason": <one line>,
                   "last_message_t": <log time of the last readable message, s>}
@@ -325,24 +325,27 @@ def open_input(bag: str | Path, progress: Callable[[int, int], None] | None = No
     return FastReader(reader) if decoder == "fast" else reader
 
 
-def truncation_info(reader: BagReader | FastReader, steps_done: int, scenario: Any) -> dict[str, Any] | None:
-    """``metrics["truncated"]`` for a table of ``steps_done`` complete steps, or None if the
-    recording covers the whole scenario and the bag is intact."""
+def truncation_info(reader: BagReader | FastReader, steps: range, scenario: Any) -> dict[str, Any] | None:
+    """``metrics["truncated"]`` for a table of the complete steps ``steps`` (a range, see
+    ``BagSamples.complete_range``), or None if they reach the scenario's last step and the
+    bag is intact. ``from_t`` is the time of the first step after the table; a table that
+    does not start at step 0 (nodes started by hand before the recorder) adds ``first_t``."""
     from usv_formation_msgs_py.frames import step_time
 
     h = scenario.control_period_s
-    if not reader.truncated and steps_done >= scenario.steps:
+    if not reader.truncated and steps.stop >= scenario.steps:
         return None
     if reader.truncated:
         reason = reader.damage or "bag is damaged"
     else:
         end = reader.end_time_ns
-        reason = (f"the recording ends after {steps_done} of {scenario.steps} steps "
-                  f"(last message at {end / 1e9:.3f} s)" if end is not None else
-                  f"the recording has {steps_done} of {scenario.steps} steps")
-    info: dict[str, Any] = {"from_t": step_time(steps_done, h), "reason": reason}
+        reason = (f"the recording ends after {steps.stop} of {scenario.steps} steps"
+                  + (f" (last message at {end / 1e9:.3f} s)" if end is not None else ""))
+    info: dict[str, Any] = {"from_t": step_time(steps.stop, h), "reason": reason}
     last = reader.truncated_at_ns if reader.truncated else reader.end_time_ns
     info["last_message_t"] = None if last is None else last / 1e9
+    if steps.start > 0:
+        info["first_t"] = step_time(steps.start, h)
     return info
 
 
@@ -372,8 +375,8 @@ def replay(bag: str | Path, out: str | Path, progress: Callable[[int, int], None
     except BagContentError as exc:
         raise ReplayInputError(str(exc)) from None
     table = timeseries_from_samples(samples, scenario)
-    steps = samples.complete_steps()
-    if steps == 0:
+    steps = samples.complete_range()
+    if len(steps) == 0:
         raise ReplayInputError(
             f"{bag}: no complete control step in the bag"
             + (f" ({reader.damage})" if reader.truncated else ""))
@@ -387,8 +390,9 @@ def replay(bag: str | Path, out: str | Path, progress: Callable[[int, int], None
     out.mkdir(parents=True, exist_ok=True)
     (out / "scenario.yaml").write_text(scenario_text)
     metrics = write_analysis(out, table, scenario, scenario_text, extra or None)
-    return ReplayResult(metrics, steps, info, time.perf_counter() - start)
+    return ReplayResult(metrics, len(steps), info, time.perf_counter() - start)
 
 
-__all__ = ["ByteProgress", "DECODERS", "FAST_DECODERS", "FastReader", "ReplayInputError", "ReplayResult", "open_input", "replay",
-           "run_mode", "truncation_info"]
+__all__ = ["ByteProgress", "CdrError", "DECODERS", "FAST_DECODERS", "FastReader", "ReplayInputError",
+           "ReplayResult", "decode_diagnostic_array", "decode_odometry", "decode_wrench_stamped",
+           "open_input", "replay", "run_mode", "truncation_info"]
