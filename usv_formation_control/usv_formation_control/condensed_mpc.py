@@ -158,8 +158,8 @@ def stein_doubling(an: np.ndarray, q: np.ndarray, max_iterations: int = 16,
     """
     p, a = q, an  # rebound below, never written in place
     for _ in range(max_iterations):
-        p = p + a.T @ p @ a
-        a = a @ a
+        p = p + a.T.dot(p).dot(a)
+        a = a.dot(a)
         size = np.abs(a).max()
         if size < tol:
             return 0.5 * (p + p.T)
@@ -174,7 +174,7 @@ def _solve_small(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         (m00, m01), (m10, m11) = m.tolist()
         det = m00 * m11 - m01 * m10
         inv = np.array([[m11 / det, -m01 / det], [-m10 / det, m00 / det]])
-        return inv @ rhs
+        return inv.dot(rhs)
     return np.linalg.solve(m, rhs)
 
 
@@ -219,7 +219,7 @@ class TerminalWeightTracker:
             if t is None or t.shape[0] != at.shape[0]:
                 t = self._t = np.eye(at.shape[0])
             t[:2, :2] = ((c, -s), (s, c))
-            return t @ self._weight @ t.T
+            return t.dot(self._weight).dot(t.T)
         self._age = 1
         self._heading = heading
         self._weight = self._solve(at, bt, q_state, r, kappa)
@@ -242,14 +242,14 @@ class TerminalWeightTracker:
         else:
             at_t, bt_t = at.T, bt.T
             for _ in range(self.riccati_iterations):
-                pb = p @ bt
-                p = at_t @ p @ at - (at_t @ pb) @ _solve_small(r + bt_t @ pb, pb.T @ at) + q_lqr
+                pb = p.dot(bt)
+                p = at_t.dot(p).dot(at) - at_t.dot(pb).dot(_solve_small(r + bt_t.dot(pb), pb.T.dot(at))) + q_lqr
                 p = 0.5 * (p + p.T)
         weight = None
         if p is not None and np.isfinite(p).all():
-            btp = bt.T @ p
-            k = -_solve_small(r + btp @ bt, btp @ at)
-            weight = stein_doubling(at + bt @ k, kappa * (q_aug + k.T @ r @ k))
+            btp = bt.T.dot(p)
+            k = -_solve_small(r + btp.dot(bt), btp.dot(at))
+            weight = stein_doubling(at + bt.dot(k), kappa * (q_aug + k.T.dot(r).dot(k)))
         if weight is None:
             self._p = None
             self.fallbacks += 1
@@ -276,7 +276,8 @@ class CondensedMPC:
     of ``build`` (the recursion, Theta, Q'Theta, Theta'Q'Theta) and the views into
     them are allocated here, so that a build is a fixed sequence of BLAS products
     and in-place element-wise operations (numpy's per-call overhead dominates at
-    these sizes, not the arithmetic).
+    these sizes, not the arithmetic). Products go through ``ndarray.dot``: the same
+    BLAS call as ``@`` (the same numbers) at less than half the call overhead.
     """
 
     def __init__(self, nx: int, nu: int, horizon: HorizonConfig) -> None:
@@ -338,26 +339,26 @@ class CondensedMPC:
         reused by the next build (H and g are new arrays each time).
         """
         self._seq_g0[...] = bt
-        self._seq_x0[...] = at @ xi
+        self._seq_x0[...] = at.dot(xi)
         # _power_sequence with precomputed views: block m:2m = A~^m block 0:m.
         power = at
         for src, dst, square in self._doubling:
-            np.matmul(power, src, out=dst)
+            dst[...] = power.dot(src)
             if square is not None:
-                power = np.matmul(power, power, out=square)
+                power = np.dot(power, power, out=square)
         theta, qtheta = self._theta, self._qtheta
         self._seq_flat.take(self._theta_index, out=theta, mode="clip")  # indices are in range
         self._free[...] = self._seq_free
         # Q' Theta: Q' = diag(C~'QC~, ..., P^) is diagonal but for its last block.
         self._qvec[:self.nx, 0] = q_state
         np.multiply(self._theta_blocks, self._qvec, out=self._qtheta_blocks)
-        np.matmul(p_terminal, self._theta_last, out=self._qtheta_last)
+        np.dot(p_terminal, self._theta_last, out=self._qtheta_last)
         hess = self._hess
-        np.matmul(self._theta_t, qtheta, out=hess)
+        np.dot(self._theta_t, qtheta, out=hess)
         hess += self._r_block(r)
         qp = self._qp
         qp.H = hess + self._hess_t  # = 2 (Theta' Q' Theta + R), symmetrised
-        qp.g = 2.0 * (self._qtheta_t @ self._free_flat)
+        qp.g = 2.0 * self._qtheta_t.dot(self._free_flat)
         qp.lb = self._tile(bounds.du_min)
         qp.ub = self._tile(bounds.du_max)
         qp.lbA = self._tile(bounds.u_min - u_prev)
