@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import math
-import traceback
 from fractions import Fraction
 from pathlib import Path
 
@@ -351,38 +350,9 @@ def parse_fully(text: str, overrides=()) -> object:
     return sc
 
 
-KNOWN_DEFECTS = {
-    # (exception, file of the innermost frame, function): what it is (inputs in test_known_scenario_defects)
-    ("TypeError", "config_loader.py", "convert"):
-        "an unhashable 'type' of a tagged union (list/dict) reaches `kind not in kinds`",
-    ("TypeError", "config_loader.py", "load"): "unknown keys of mixed types (int/None/str) break sorted()",
-    ("OverflowError", "config_loader.py", "_number"): "float() of an integer beyond 1.8e308",
-    ("ValueError", "scenario.py", "_split_path"): "int() of a Unicode digit (e.g. '²') in a --set path",
-    ("OverflowError", "scenario.py", "steps"): "duration_s / control_period_s overflows to inf (duration_s=1e308)",
-    ("DifferentiatorConfigError", "tracking_differentiator.py", "__post_init__"):
-        "controller.differentiator.alpha / max_gain <= 0 pass the schema, fail in formation_config()",
-    ("ValueError", "disturbance_observer.py", "__post_init__"):
-        "controller.observer_bandwidth <= 0 passes the schema, fails in dual_mpc_config()",
-    ("*", "constructor.py", "*"): "PyYAML constructors raise ValueError/AttributeError/TypeError (not YAMLError) "
-                                  "for e.g. 2024-13-45, !!float x, !!timestamp x; parse_scenario_text and "
-                                  "apply_override catch only yaml.YAMLError",
-    ("RecursionError", "*", "*"): "deeply nested YAML exhausts the recursion limit in the composer",
-}
-
-
-def known_defect(err: BaseException) -> str | None:
-    frame = traceback.extract_tb(err.__traceback__)[-1]
-    sig = (type(err).__name__, Path(frame.filename).name, frame.name)
-    for (etype, fname, func), what in KNOWN_DEFECTS.items():
-        if etype in ("*", sig[0]) and fname in ("*", sig[1]) and func in ("*", sig[2]):
-            return what
-    return None
-
-
 def test_scenario_parser_mutated_documents():
-    """Any mutated Case I document (and --set) -> Scenario or ScenarioError, nothing else.
-    New exceptions fail the test (hypothesis shrinks them); known defects make it xfail."""
-    seen: dict[str, str] = {}
+    """Any mutated Case I document (and --set) -> a Scenario that builds, or a
+    ScenarioError naming the field; never another exception (hypothesis shrinks it)."""
 
     @settings(max_examples=120, deadline=None, database=None, suppress_health_check=list(HealthCheck))
     @given(case=scenario_inputs())
@@ -392,20 +362,8 @@ def test_scenario_parser_mutated_documents():
             parse_fully(text, overrides)
         except ScenarioError as err:
             assert isinstance(err.path, str) and str(err).startswith(err.path)
-        except (AssertionError, RecursionError) as err:
-            if isinstance(err, AssertionError) or known_defect(err) is None:
-                raise
-            seen.setdefault(known_defect(err), "deep nesting")
-        except Exception as err:
-            what = known_defect(err)
-            if what is None:
-                raise
-            if what not in seen or len(repr(case)) < len(seen[what]):
-                seen[what] = repr(case)[:400]
 
     check()
-    if seen:
-        pytest.xfail("known defects elsewhere: " + " | ".join(f"{k} (e.g. {e[:160]})" for k, e in seen.items()))
 
 
 def _text_with(path, value):
@@ -415,8 +373,8 @@ def _text_with(path, value):
     return yaml.safe_dump(doc, sort_keys=False)
 
 
-XF = pytest.mark.xfail(strict=True, raises=(TypeError, OverflowError, ValueError, AttributeError, RecursionError),
-                       reason="defect in scenario/config_loader (see KNOWN_DEFECTS and the report)")
+# Inputs that once escaped as TypeError, OverflowError, ValueError, AttributeError or
+# RecursionError (found by the mutation test above); each must now be a ScenarioError.
 KNOWN_INPUTS = [
     ("path.type is a list", _text_with(("path", "type"), ["sinusoid"]), []),
     ("disturbance.type is a mapping", _text_with(("disturbance", "type"), {"a": 1}), []),
@@ -441,14 +399,11 @@ KNOWN_INPUTS = [
 ]
 
 
-@pytest.mark.parametrize("text, overrides", [pytest.param(t, o, id=name, marks=XF) for name, t, o in KNOWN_INPUTS])
-def test_known_scenario_defects(text, overrides):
-    """Each input must give a Scenario that builds, or a ScenarioError; today each raises
-    something else (strict xfail: this turns red when fixed; then drop the marker)."""
-    try:
+@pytest.mark.parametrize("text, overrides", [pytest.param(t, o, id=name) for name, t, o in KNOWN_INPUTS])
+def test_formerly_escaping_inputs_are_scenario_errors(text, overrides):
+    with pytest.raises(ScenarioError) as err:
         parse_fully(text, overrides)
-    except ScenarioError:
-        pass
+    assert str(err.value).startswith(err.value.path)
 
 
 def test_the_unmutated_document_parses():

@@ -44,7 +44,10 @@ def _number(value: Any, path: str, kind: type) -> float | int:
         if isinstance(value, float) and not value.is_integer():
             raise ConfigError(path, f"expected an integer, got {value!r}")
         return int(value)
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ConfigError(path, "must be a finite number, got an integer beyond the float range") from None
     if not math.isfinite(value):
         raise ConfigError(path, f"must be a finite number, got {value!r}")
     return value
@@ -71,7 +74,7 @@ def convert(tp: Any, value: Any, path: str) -> Any:
                 raise ConfigError(path, f"expected a mapping with a 'type' key, got {_type_name(value)}")
             kinds = {m.KIND: m for m in tagged}
             kind = value.get("type")
-            if kind not in kinds:
+            if not isinstance(kind, str) or kind not in kinds:
                 raise ConfigError(_join(path, "type"), f"must be one of {sorted(kinds)}, got {kind!r}")
             return load(kinds[kind], {k: v for k, v in value.items() if k != "type"}, path)
         if len(members) == 1:
@@ -117,7 +120,7 @@ def load(cls: type, data: Any, path: str = "") -> Any:
         raise ConfigError(path, f"expected a mapping, got {_type_name(data)} {data!r}")
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted((str(k) for k in data if k not in fields))
     if unknown:
         raise ConfigError(_join(path, unknown[0]), f"unknown key (allowed: {', '.join(sorted(fields))})")
     kwargs = {}

@@ -53,6 +53,14 @@ def _positive(name: str, value: float) -> None:
         raise ControllerConfigError(f"{name} must be a finite positive number, got {value!r}")
 
 
+def _weights(prefix: str, q: tuple[float, ...], r: tuple[float, ...]) -> None:
+    """A convex QP needs Q >= 0 and R > 0."""
+    if not all(math.isfinite(x) and x >= 0 for x in q):
+        raise ControllerConfigError(f"{prefix}.q must be finite and non-negative, got {list(q)}")
+    if not all(math.isfinite(x) and x > 0 for x in r):
+        raise ControllerConfigError(f"{prefix}.r must be finite and positive, got {list(r)}")
+
+
 @dataclass(frozen=True)
 class VirtualUSVConfig:
     """Controller 1 (eq. 7) weights and the virtual USV's limits (notes §7)."""
@@ -81,6 +89,7 @@ class VirtualUSVConfig:
     def __post_init__(self) -> None:
         for name in ("kappa", "u_max", "r_max", "du_max", "dr_max"):
             _positive(f"virtual.{name}", getattr(self, name))
+        _weights("virtual", self.q, self.r)
         if not self.u_min < self.u_max:
             raise ControllerConfigError("virtual.u_min must be below virtual.u_max")
 
@@ -99,6 +108,10 @@ class DynamicMPCConfig:
     adaptive_weights: bool = True
     """Eq. 20 on (section 5.2: "Q and R using adaptive methods")."""
 
+    def __post_init__(self) -> None:
+        _positive("dynamic.kappa", self.kappa)
+        _weights("dynamic", self.q, self.r)
+
 
 @dataclass(frozen=True)
 class SwitchConfig:
@@ -108,6 +121,10 @@ class SwitchConfig:
     """Threshold on the virtual USV's tracking-error norm ||[x, y, psi, v] error|| [mixed units]."""
     delta_real: float = 0.5
     """Threshold on the real vessel's distance to its virtual USV [m] (notes, pitfalls)."""
+
+    def __post_init__(self) -> None:
+        _positive("switch.delta", self.delta)
+        _positive("switch.delta_real", self.delta_real)
 
 
 @dataclass(frozen=True)

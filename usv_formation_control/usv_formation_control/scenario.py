@@ -52,7 +52,7 @@ class VesselSpec:
     """Per-vessel M and D; the scenario's ``vessel_model`` when omitted."""
 
     def __post_init__(self) -> None:
-        if not (self.id[:1].isalpha() and all(c.isalnum() or c == "_" for c in self.id)):
+        if not (self.id.isascii() and self.id[:1].isalpha() and all(c.isalnum() or c == "_" for c in self.id)):
             raise ScenarioError("id", f"must start with a letter and hold only letters, digits and '_', got {self.id!r}")
 
     @property
@@ -201,7 +201,13 @@ class Scenario:
         leaders = [i for i, v in enumerate(self.vessels) if v.role == "leader"]
         if len(leaders) != 1:
             raise ScenarioError("vessels", f"need exactly one leader, got {len(leaders)}")
+        if self.duration_s > 1e7:
+            raise ScenarioError("duration_s", f"must be at most 1e7 s, got {self.duration_s}")
         dt = self.controller.differentiator
+        if not (dt.alpha > 0 and dt.max_gain > 0):
+            raise ScenarioError("controller.differentiator", "alpha and max_gain must be positive")
+        if any(not (b > 0) for b in self.controller.observer_bandwidth):
+            raise ScenarioError("controller.observer_bandwidth", "must be three positive numbers [1/s]")
         if self.control_period_s * dt.max_gain > 1.0:
             raise ScenarioError("controller.differentiator.max_gain",
                                 f"control_period_s * max_gain = {self.control_period_s * dt.max_gain:.3g} > 1 "
@@ -263,8 +269,25 @@ def _split_path(key: str) -> list[str | int]:
     for token in key.replace("[", ".").replace("]", "").split("."):
         if token == "":
             raise ScenarioError(key, "empty path component in --set")
-        parts.append(int(token) if token.lstrip("-").isdigit() else token)
+        digits = token[1:] if token.startswith("-") else token
+        parts.append(int(token) if digits.isascii() and digits.isdigit() else token)
     return parts
+
+
+# PyYAML raises more than YAMLError: a malformed tagged or implicit scalar (!!float abc,
+# 2024-13-45) fails in its constructors, and very deep nesting exhausts the stack.
+_YAML_FAILURES = (yaml.YAMLError, ValueError, TypeError, AttributeError, RecursionError)
+
+
+def _yaml_value(text: str, where: str) -> object:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f"{where}:{mark.line + 1}:{mark.column + 1}" if mark else where
+        raise ScenarioError("", f"{at}: YAML syntax error: {getattr(err, 'problem', None) or err}") from None
+    except _YAML_FAILURES as err:
+        raise ScenarioError("", f"{where}: invalid YAML value: {type(err).__name__}: {err}") from None
 
 
 def apply_override(doc: dict, assignment: str) -> None:
@@ -274,9 +297,9 @@ def apply_override(doc: dict, assignment: str) -> None:
     key, text = assignment.split("=", 1)
     key = key.strip()
     try:
-        value = yaml.safe_load(text) if text.strip() else ""
-    except yaml.YAMLError as err:
-        raise ScenarioError(key, f"value is not valid YAML: {err}") from None
+        value = _yaml_value(text, f"--set {key}") if text.strip() else ""
+    except ScenarioError as err:
+        raise ScenarioError(key, err.reason) from None
     parts = _split_path(key)
     node = doc
     for i, part in enumerate(parts[:-1]):
@@ -307,15 +330,12 @@ def scenario_from_dict(doc: object) -> Scenario:
         raise
     except ConfigError as err:
         raise ScenarioError(err.path, err.reason) from None
+    except RecursionError:
+        raise ScenarioError("", "the document is nested too deeply") from None
 
 
 def parse_scenario_text(text: str, overrides: list[str] | tuple[str, ...] = (), source: str = "<scenario>") -> Scenario:
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
-        raise ScenarioError("", f"{where}: YAML syntax error: {getattr(err, 'problem', err)}") from None
+    doc = _yaml_value(text, source)
     if not isinstance(doc, dict):
         raise ScenarioError("", f"{source}: a scenario is a YAML mapping, got {type(doc).__name__}")
     for assignment in overrides:
