@@ -103,6 +103,8 @@ KeyValue = namedtuple("KeyValue", "key value")
 DiagnosticStatus = namedtuple("DiagnosticStatus", "level name message hardware_id values")
 DiagnosticArray = namedtuple("DiagnosticArray", "header status")
 
+_new = tuple.__new__  # builds a named tuple without the Python-level __new__ (half the cost)
+
 _LE = (struct.Struct("<I").unpack_from, struct.Struct("<iI").unpack_from, struct.Struct("<6d").unpack_from,
        struct.Struct("<7d").unpack_from)
 _BE = (struct.Struct(">I").unpack_from, struct.Struct(">iI").unpack_from, struct.Struct(">6d").unpack_from,
@@ -120,7 +122,7 @@ def _header(data: bytes, u32: Callable, time_: Callable) -> tuple[Header, int]:
     end = 16 + n
     if n and (end > len(data) or data[end - 1] != 0):
         raise CdrError("header.frame_id overruns the message or is not NUL-terminated")
-    return Header(Time(sec, nanosec), data[16:end - 1].decode() if n else ""), end
+    return _new(Header, (_new(Time, (sec, nanosec)), data[16:end - 1].decode() if n else "")), end
 
 
 def decode_odometry(data: bytes) -> Odometry:
@@ -141,9 +143,9 @@ def decode_odometry(data: bytes) -> Odometry:
     lx, ly, lz, ax, ay, az = d6(data, pos)
     if pos + 6 * 8 + 36 * 8 > len(data):
         raise CdrError("Odometry ends inside its twist covariance")
-    return Odometry(header, child,
-                    PoseWithCovariance(Pose(Vector3(px, py, pz), Quaternion(qx, qy, qz, qw))),
-                    TwistWithCovariance(Twist(Vector3(lx, ly, lz), Vector3(ax, ay, az))))
+    pose = _new(Pose, (_new(Vector3, (px, py, pz)), _new(Quaternion, (qx, qy, qz, qw))))
+    twist = _new(Twist, (_new(Vector3, (lx, ly, lz)), _new(Vector3, (ax, ay, az))))
+    return _new(Odometry, (header, child, _new(PoseWithCovariance, (pose,)), _new(TwistWithCovariance, (twist,))))
 
 
 def decode_wrench_stamped(data: bytes) -> WrenchStamped:
@@ -151,54 +153,50 @@ def decode_wrench_stamped(data: bytes) -> WrenchStamped:
     u32, time_, d6, _ = _LE if data[1] == 1 else _BE
     header, pos = _header(data, u32, time_)
     fx, fy, fz, tx, ty, tz = d6(data, pos + (-(pos - 4) % 8))
-    return WrenchStamped(header, Wrench(Vector3(fx, fy, fz), Vector3(tx, ty, tz)))
+    return _new(WrenchStamped, (header, _new(Wrench, (_new(Vector3, (fx, fy, fz)), _new(Vector3, (tx, ty, tz))))))
 
 
 def decode_diagnostic_array(data: bytes) -> DiagnosticArray:
     """diagnostic_msgs/DiagnosticArray (``level`` as an int).
 
     The inner loop is kept to a minimum of operations (a status carries ~25 key-values,
-    50 strings): strings are not checked one by one; instead the parse must end exactly
-    at the end of the payload (up to the 0-3 bytes DDS pads it with), which a misread
-    length cannot do by accident."""
+    50 strings). Every string starts 4-aligned, so the next field is at ``(pos + 4 + n +
+    3) & -4``. Strings are not checked one by one; instead the parse must end where the
+    payload does (within the 0-3 bytes of alignment), which a misread length cannot do by
+    accident."""
     u32, time_, _, _ = _LE if data[1] == 1 else _BE
     header, pos = _header(data, u32, time_)
-    pos += -pos % 4
+    pos = (pos + 3) & -4
     (count,) = u32(data, pos)
     pos += 4
     status = []
     for _ in range(count):
         level = data[pos]
-        pos += 1 + (-(pos + 1) % 4)
+        pos = (pos + 4) & -4
         (n,) = u32(data, pos)
         name = data[pos + 4:pos + 3 + n].decode()
-        pos += 4 + n
-        pos += -pos % 4
+        pos = (pos + 7 + n) & -4
         (n,) = u32(data, pos)
         message = data[pos + 4:pos + 3 + n].decode()
-        pos += 4 + n
-        pos += -pos % 4
+        pos = (pos + 7 + n) & -4
         (n,) = u32(data, pos)
         hardware_id = data[pos + 4:pos + 3 + n].decode()
-        pos += 4 + n
-        pos += -pos % 4
+        pos = (pos + 7 + n) & -4
         (m,) = u32(data, pos)
         pos += 4
         values = []
         append = values.append
         for _ in range(m):
-            pos += -pos % 4
             (n,) = u32(data, pos)
             key = data[pos + 4:pos + 3 + n].decode()
-            pos += 4 + n
-            pos += -pos % 4
+            pos = (pos + 7 + n) & -4
             (n,) = u32(data, pos)
-            append(KeyValue(key, data[pos + 4:pos + 3 + n].decode()))
-            pos += 4 + n
-        status.append(DiagnosticStatus(level, name, message, hardware_id, values))
-    if not len(data) - 3 <= pos <= len(data):
+            append(_new(KeyValue, (key, data[pos + 4:pos + 3 + n].decode())))
+            pos = (pos + 7 + n) & -4
+        status.append(_new(DiagnosticStatus, (level, name, message, hardware_id, values)))
+    if not pos - 3 <= len(data) <= pos:
         raise CdrError(f"DiagnosticArray parse ends at byte {pos} of {len(data)}")
-    return DiagnosticArray(header, status)
+    return _new(DiagnosticArray, (header, status))
 
 
 FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
