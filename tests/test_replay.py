@@ -502,3 +502,33 @@ def test_foxglove_layout_paths_exist_in_the_bag(run_dir: Path) -> None:
         assert len(got) == 1 and math.isfinite(float(got[0])), (value, got)
         checked += 1
     assert checked >= 20
+
+
+NO_ROS = """
+import sys
+BLOCKED = ("rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "nav_msgs", "geometry_msgs",
+           "diagnostic_msgs", "rosgraph_msgs", "trajectory_msgs", "rosidl_runtime_py", "rpyutils")
+
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is blocked: replay must run without ROS")
+        return None
+
+sys.meta_path.insert(0, Block())
+from usv_formation_control.cli import main
+code = main(["replay", sys.argv[1], "--out", sys.argv[2]])
+assert not [m for m in sys.modules if m.split(".")[0] in BLOCKED]
+sys.exit(code)
+"""
+
+
+@pytest.mark.ros
+def test_replay_needs_no_ros(run_dir: Path, tmp_path: Path) -> None:
+    """With rclpy and every ROS message package unimportable, replay still reproduces the run."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "ROS_"))}
+    p = subprocess.run([sys.executable, "-c", NO_ROS, str(run_dir / "bag"), str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=180, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for name in ("metrics.json", "timeseries.csv"):
+        assert (tmp_path / "out" / name).read_bytes() == (run_dir / name).read_bytes(), name
