@@ -160,8 +160,8 @@ def play(config: PlayConfig, stop: Callable[[], bool] = lambda: False,
                         f"(it has {', '.join(info) or 'none'})")
     if config.clock:
         selected = [t for t in selected if t != CLOCK_TOPIC]
-    if not selected and not config.clock:
-        raise PlayError(f"{config.bag}: nothing to play")
+        if not selected and CLOCK_TOPIC not in info:
+            raise PlayError(f"{config.bag}: nothing to play (no topic selected and no /clock to pace a clock)")
 
     import rclpy  # noqa: PLC0415 (the rest of the package must import without ROS)
     from rclpy.context import Context  # noqa: PLC0415
@@ -261,6 +261,8 @@ def _run(reader: BagReader, pubs: dict[str, Any], tick: Callable[[int], None] | 
          config: PlayConfig, stop: Callable[[], bool], result: PlayResult,
          progress: Callable[[int, int], None] | None) -> None:
     wanted = set(pubs)  # a recorded /clock is among them only when none is generated
+    if not wanted and tick is not None:
+        wanted = {CLOCK_TOPIC}  # only /clock asked for: its recorded times pace the ticks
     start_ns, end_ns = reader.start_time_ns, reader.end_time_ns
     span = (end_ns - start_ns) if start_ns is not None and end_ns is not None else 0
     period = 1.0 / config.clock_hz if config.clock_hz > 0 else math.inf
@@ -294,9 +296,11 @@ def _run(reader: BagReader, pubs: dict[str, Any], tick: Callable[[int], None] | 
         if tick is not None and (last_tick_ns is None or rec.log_time_ns > last_tick_ns):
             tick(rec.log_time_ns)
             last_tick_ns, last_tick_wall = rec.log_time_ns, time.monotonic()
-        pubs[rec.topic].publish(bytes(rec.data))
-        result.published[rec.topic] += 1
         result.last_ns = rec.log_time_ns
+        pub = pubs.get(rec.topic)
+        if pub is not None:
+            pub.publish(bytes(rec.data))
+            result.published[rec.topic] += 1
         if progress is not None and span:
             progress(rec.log_time_ns - start_ns, span)
 
