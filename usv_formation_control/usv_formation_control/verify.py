@@ -111,15 +111,26 @@ class _Recorded:
 
     by_topic: dict[str, dict[int, Any]] = field(default_factory=dict)
     status: dict[str, dict[int, dict[str, str]]] = field(default_factory=dict)
+    truncated: bool = False
+    damage: str = ""
 
 
 def _read(reader: BagReader, scenario: Any, topics_: list[str]) -> _Recorded:
     from usv_formation_msgs_py.frames import step_of, step_time, time_to_ns
 
+    from .replay import FAST_DECODERS, FastReader
+
     h = scenario.control_period_s
     rec = _Recorded({t: {} for t in topics_}, {v.id: {} for v in scenario.vessels})
     status_topic = {f"/{v.id}/status": v.id for v in scenario.vessels}
-    for topic, _log, msg in reader.messages(topics_):
+    # Odometry, thrust and status through the compact fast decoders (a 1-hour bag's decoded
+    # messages stay small), the formation reference through the reader's generic decoder.
+    types = reader.topics()
+    fast = [t for t in topics_ if types.get(t) in FAST_DECODERS]
+    rest = [t for t in topics_ if t not in fast]
+    fr = FastReader(reader)
+    streams = [fr.messages(fast)] + ([reader.messages(rest)] if rest else [])
+    for topic, _log, msg in (m for stream in streams for m in stream):
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         k = step_of(stamp, h)
         if k < 0 or stamp != time_to_ns(step_time(k, h)):
@@ -132,6 +143,7 @@ def _read(reader: BagReader, scenario: Any, topics_: list[str]) -> _Recorded:
                     rec.status[vid].setdefault(k, values)
             continue
         rec.by_topic[topic].setdefault(k, msg)
+    rec.truncated, rec.damage = fr.truncated, fr.damage
     return rec
 
 
@@ -236,13 +248,13 @@ def verify(bag: str | Path, progress: Callable[[int, int], None] | None = None) 
     wanted = [topics.FORMATION_REFERENCE]
     for v in scenario.vessels:
         wanted += [topics.odom(v.id), topics.thrust(v.id), topics.status(v.id)]
-    rec = _read(reader, scenario, [t for t in wanted if t in reader.topics()] )
+    rec = _read(reader, scenario, [t for t in wanted if t in reader.topics()])
     for t in wanted:
         rec.by_topic.setdefault(t, {})
     if not any(rec.status.values()):
         raise VerifyInputError(f"{bag}: no controller status (<id>/controller, state running) in the bag")
     h = scenario.control_period_s
-    result = VerifyResult(truncated=reader.truncated, damage=reader.damage)
+    result = VerifyResult(truncated=rec.truncated, damage=rec.damage)
     total = sum(len(s) for s in rec.status.values())
     done = 0
     for v in scenario.vessels:
