@@ -361,12 +361,15 @@ class CondensedMPC:
         qp.g = 2.0 * self._qtheta_t.dot(self._free_flat)
         qp.lb = self._tile(bounds.du_min)
         qp.ub = self._tile(bounds.du_max)
-        qp.lbA = self._tile(bounds.u_min - u_prev)
-        qp.ubA = self._tile(bounds.u_max - u_prev)
+        # U_min - U(k-1) and U_max - U(k-1), element by element on floats, Nc times.
+        nc = self.horizon.control
+        prev = np.asarray(u_prev, dtype=float).tolist()
+        qp.lbA = np.array([a - b for a, b in zip(bounds.u_min.tolist(), prev)] * nc)
+        qp.ubA = np.array([a - b for a, b in zip(bounds.u_max.tolist(), prev)] * nc)
         return qp
 
     def _tile(self, v: np.ndarray) -> np.ndarray:
-        """v repeated Nc times; the arrays are cached by value (increment bounds rarely change)."""
+        """v repeated Nc times, cached by value (for the increment bounds, which rarely change)."""
         key = tuple(v.tolist())
         out = self._tiles.get(key)
         if out is None:
