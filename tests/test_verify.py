@@ -159,3 +159,18 @@ def test_not_a_bag_exits_2(tmp_path: Path) -> None:
     (tmp_path / "x.mcap").write_text("no")
     p = usv("verify", str(tmp_path / "x.mcap"))
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_truncated_bag_verifies_its_readable_part_with_exit_3(run_bag: Path, tmp_path: Path) -> None:
+    import shutil
+
+    bag = tmp_path / "cut"
+    shutil.copytree(run_bag, bag)
+    mcap_file = next(bag.glob("*.mcap"))
+    data = mcap_file.read_bytes()
+    mcap_file.write_bytes(data[: int(len(data) * 0.7)])
+    p = usv("verify", str(bag))
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert p.stdout.startswith("verify: OK: 3 controllers") and "truncated" in p.stderr.splitlines()[-1]
+    steps = [c.steps for c in verify(bag).controllers]
+    assert all(0 < n < STEPS for n in steps[1:]) and sum(steps) < 3 * STEPS

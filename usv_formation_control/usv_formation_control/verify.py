@@ -13,6 +13,9 @@ conversions (``usv_formation_msgs_py.conversions``):
 - follower: its own ``/<id>/odom``, ``/formation/reference`` and every neighbour's
   ``/<n>/odom`` stamped t_k, neighbours in its ``neighbours`` order;
 
+(an input missing from an intact bag is a failure; in a truncated bag, verification of a
+controller ends at the first step whose inputs the damage took);
+
 for the steps the node reports as computed (its ``<id>/controller`` status with
 ``state: running`` stamped t_k). Each step's output is compared with what the node
 published: the thrust ``/<id>/thrust`` (``tau_u``, ``tau_r``), the deterministic
@@ -80,6 +83,8 @@ class ControllerReport:
     divergence: Divergence | None = None
     problem: str = ""
     """Why verification stopped early (an input missing from the bag), if it did."""
+    stopped_at: int | None = None
+    """First step not verified because the (truncated) bag ends before its inputs."""
 
 
 @dataclass
@@ -278,8 +283,11 @@ def verify(bag: str | Path, progress: Callable[[int, int], None] | None = None) 
                 need.append(topics.FORMATION_REFERENCE)
             missing = [t for t in need if k not in rec.by_topic[t]]
             if missing:
-                report.problem = (f"step {k} (t = {step_time(k, h):.3f} s) cannot be re-run: "
-                                  f"{', '.join(missing)} stamped t_k missing from the bag")
+                if rec.truncated:  # the damage took them: the readable part has been verified
+                    report.stopped_at = k
+                else:
+                    report.problem = (f"step {k} (t = {step_time(k, h):.3f} s) cannot be re-run: "
+                                      f"{', '.join(missing)} stamped t_k missing from the bag")
                 break
             _, state = cv.odometry_to_state(odom[k])
             if v.role == "leader":
