@@ -12,12 +12,13 @@ serialised with ``rclpy.serialization`` through ``usv_formation_msgs_py.conversi
 the nodes' own message builders; writing takes about half a minute, outside the timed
 region (``--keep DIR`` reuses a bag between invocations).
 
-Timed, ROUNDS times (printed: median and max, the p99 of 3): the command a user runs,
-``usv-formation replay BAG --out DIR`` in a fresh process (imports, reading with CRC
-checks, the table, metrics, figures, report). Baseline measured in the same run: decoding
-every message of the bag with ``bag.reader`` (``BagReader.messages()``, mcap_ros2), the
-floor under any analysis; and the in-process phases of one replay for where the time
-goes. Target (issue "replay"): under 30 s.
+Timed, ROUNDS times (printed: median and max, the p99 of 3, plus the process's CPU time,
+which is what the wall time becomes on an otherwise idle machine): the command a user
+runs, ``usv-formation replay BAG --out DIR`` in a fresh process (imports, reading with
+CRC checks, the table, metrics, figures, report). Baseline measured in the same run:
+decoding every message of the bag with ``bag.reader``'s generic decoder
+(``BagReader.messages()``, mcap_ros2), what an analysis without the fast decoders would
+spend before doing anything else. Target (issue "replay"): under 30 s.
 
 Run: ``.venv/bin/python bench/bench_replay.py [--steps 18000] [--rounds 3] [--keep DIR]``.
 """
