@@ -52,10 +52,19 @@ class ByteProgress:
         self._last = 0
         self._pass = 1
         self._start = time.perf_counter()
+        self.active = False
+        """True once a line was printed (the bag is large enough)."""
+
+    def note(self, text: str) -> None:
+        """A stage line (after the reading), only for bags that showed progress."""
+        if self.active:
+            self.stream.write(f"{self.label}: {text} ({time.perf_counter() - self._start:.1f} s)\n")
+            self.stream.flush()
 
     def __call__(self, done: int, total: int) -> None:
         if total < self.min_bytes:
             return
+        self.active = True
         if done < self._last:  # a new pass over the file (samples, then publish times)
             self._pass += 1
             self._decile = -1
@@ -379,6 +388,8 @@ def replay(bag: str | Path, out: str | Path, progress: Callable[[int, int], None
             f"{bag}: no complete control step in the bag"
             + (f" ({reader.damage})" if reader.truncated else ""))
     info = truncation_info(reader, steps, scenario)
+    if isinstance(progress, ByteProgress):
+        progress.note(f"{len(steps)} complete steps; writing metrics.json, timeseries.csv, figures/, report.html")
     extra: dict[str, Any] = {}
     if run_mode(reader) == "realtime":
         extra["loop_timing"] = loop_timing(samples, scenario)  # as ``run`` adds it
