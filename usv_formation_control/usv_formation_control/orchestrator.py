@@ -549,6 +549,13 @@ class Orchestrator:
             self._stop_ros()
             self.stop_all()
             res.exit_code, res.reason = EXIT_FAILED, str(exc)
+        except Exception as exc:  # noqa: BLE001 (a bug or an unreadable bag: still stop everything)
+            import traceback
+
+            traceback.print_exc()
+            self._stop_ros()
+            self.stop_all()
+            res.exit_code, res.reason = EXIT_FAILED, f"{type(exc).__name__}: {exc}"
         finally:
             self._stop_ros()
             if self.children:
