@@ -28,6 +28,7 @@ state one consistent motion. Both are selectable.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,7 @@ from usv_plant_sim.vessel_model import (
 from .adaptive_weights import adaptive_state_weights
 from .condensed_mpc import CondensedMPC, HorizonConfig, InputBounds, TerminalWeightTracker, augment, discretize
 from .disturbance_observer import DisturbanceObserver, ObserverConfig
+from .mpc_fallback import MODE_MPC, FallbackConfig, MPCFallback
 from .qp import QPSolution, make_solver
 from .reference import ReferencePoint
 
@@ -145,6 +147,10 @@ class DualMPCConfig:
     limits: ThrustLimits = field(default_factory=ThrustLimits)
     du_max: tuple[float, float] = (20.0, 20.0)
     """Largest thrust change per step [N, N m] (section 5.1: +-20)."""
+    budget_fraction: float = math.inf
+    """Time budget of one step as a fraction of the period; a slower solve counts as a
+    failure (mpc_fallback). inf in lockstep and in-process runs, where wall time must not
+    change results; 0.5 is the natural choice at sea."""
 
     def __post_init__(self) -> None:
         if self.virtual_velocity not in ("virtual", "desired"):
@@ -173,6 +179,8 @@ class ControlOutput:
     iterations: int
     solver_ok: bool
     status: str = "solved"
+    fallback: str = "mpc"
+    """mpc_fallback mode: 'mpc', 'shifted_plan' or 'stop'."""
 
 
 class _MPCStage:
@@ -263,6 +271,7 @@ class DualMPC:
         self.tau_applied = np.zeros(NU)
         self.k = 0
         self.failures = 0
+        self.fallback = MPCFallback(FallbackConfig.from_controller(config, config.budget_fraction))
         self.virtual_needed = True
         # Per-step constants of the configuration, as the arrays the MPC stages take.
         v, dyn = config.virtual, config.dynamic
@@ -368,6 +377,7 @@ class DualMPC:
         displaces the position controller 2 tracks this step; the virtual USV and the
         mode switch keep following ``ref``."""
         cfg = self.config
+        t_start = time.perf_counter()
         state = np.asarray(state, dtype=float)
         d_hat = self.observer.step(state[3:], self.tau_applied) if cfg.use_observer else np.zeros(3)
         virtual_now = self.virtual
@@ -419,29 +429,30 @@ class DualMPC:
         xi = np.array([e0, e1, err[2], e3, e4, e5, um0 - tr0, um1 - tr1])
         du, sol2 = stage.solve_augmented(stage.at, stage.bt, xi, q, self._r2, cfg.dynamic.kappa, self.u_mpc, bounds,
                                          float(target[2]))
-        # Applied command: compensation included, within thrust and increment limits.
-        du0, du1 = du.tolist()
-        ta0, ta1 = self.tau_applied.tolist()
-        dm0, dm1 = cfg.du_max
-        lo0, lo1 = _max(lim.tau_u_min, ta0 - dm0), _max(lim.tau_r_min, ta1 - dm1)
-        hi0, hi1 = _min(lim.tau_u_max, ta0 + dm0), _min(lim.tau_r_max, ta1 + dm1)
-        t0_, t1_ = _clip(um0 + du0 + c0, lo0, hi0), _clip(um1 + du1 + c1, lo1, hi1)
-        tau = np.array([t0_, t1_])
-        self.u_mpc = np.array([t0_ - c0, t1_ - c1])
-        self.tau_applied = tau
         if sol1 is None:
-            ok = sol2.ok
+            solved = sol2.ok
             solve_ms, iterations, status = sol2.solve_time_s * 1e3, sol2.iterations, sol2.status
         else:
-            ok = sol1.ok and sol2.ok
+            solved = sol1.ok and sol2.ok
             solve_ms = (sol1.solve_time_s + sol2.solve_time_s) * 1e3
             iterations, status = sol1.iterations + sol2.iterations, f"{sol1.status}/{sol2.status}"
+        # Applied command (mpc_fallback): the MPC's first increment plus the compensation,
+        # within the thrust and increment limits of the applied command; on failure or an
+        # over-budget solve the shifted previous plan for up to 3 steps, then the stop law.
+        fb = self.fallback.step(solved, time.perf_counter() - t_start, sol2.z if sol2.ok else None,
+                                self.tau_applied, state, tau_base=self.u_mpc, compensation=comp, status=status)
+        tau = fb.tau
+        t0_, t1_ = tau.tolist()
+        self.u_mpc = np.array([t0_ - c0, t1_ - c1])
+        self.tau_applied = tau
+        ok = fb.mode == MODE_MPC
+        status = "solved" if ok else fb.status
         self.failures += 0 if ok else 1
         self.k += 1
         return ControlOutput(
             tau=tau.copy(), mode=self.mode, virtual_state=virtual_now, virtual_input=virtual_input_now,
             tracked=np.array(target, dtype=float), d_hat=d_hat, solve_ms=solve_ms,
-            iterations=iterations, solver_ok=ok, status="solved" if ok else status)
+            iterations=iterations, solver_ok=ok, status=status, fallback=fb.mode)
 
     def _propagate_virtual_from(self, start: np.ndarray) -> None:
         self.virtual = start

@@ -36,6 +36,8 @@ class FollowerController:
         self.offset = np.asarray(offset, dtype=float)
         self.avoidance = CollisionAvoidance(avoidance)
         self.mpc = DualMPC(params, config, state0)
+        # Nobody reads a follower's virtual USV after its own eq. 33 switch.
+        self.mpc.virtual_needed = False
         self._psi_prev: float | None = float(state0[2])
 
     def step(self, state: np.ndarray, frame: np.ndarray, neighbours: list[np.ndarray]) -> FollowerOutput:

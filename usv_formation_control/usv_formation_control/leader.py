@@ -64,6 +64,9 @@ class LeaderController:
         self.td = TrackingDifferentiator(formation.differentiator, phi0=float(state0[2]))
         use_virtual = formation.smoothing and config.use_virtual_usv
         self.source = SOURCE_VIRTUAL_LEADER if use_virtual else SOURCE_LEADER
+        # The virtual leader is the followers' frame until eq. 34; after that, as after the
+        # leader's own eq. 33 switch, controller 1 is not needed (dual_mpc.virtual_needed).
+        self.mpc.virtual_needed = use_virtual
         self.k = 0
         self._psi_prev: float | None = float(state0[2])
 
@@ -102,6 +105,7 @@ class LeaderController:
             gap = np.array([state[0] - xv[0], state[1] - xv[1], wrap_angle(state[2] - xv[2])])
             if np.linalg.norm(gap) < self.formation.epsilon:
                 self.source = SOURCE_LEADER
+                self.mpc.virtual_needed = False
         if self.source == SOURCE_VIRTUAL_LEADER:
             frame = self._virtual_frame(control)
         else:
