@@ -14,10 +14,26 @@ Two modes (parameter ``mode``):
   current step's stamp, step the plant once and publish step k+1. Thrusts with any other
   stamp are ignored (and counted). Simulation time advances only through answers, so
   the run is deterministic whatever the machine's speed. Waiting longer than
-  ``command_timeout_s`` (wall) for the answer only warns (level WARN in status).
+  ``command_timeout_s`` (wall) for the answer warns (level WARN in status). Past
+  ``lockstep_timeout_s`` (steady clock, default 2 s) the controller counts as dead
+  (issue 5): the watchdog enters ``CMD_LOST`` and the plant steps with the watchdog's
+  output, the latest command ramped to zero over ``command_ramp_s``, so that a dead
+  controller does not freeze the run. While lost, each further step waits at most one
+  control period (wall) for its command; a valid command of the current step recovers.
 - ``realtime``: a steady-clock timer of period h steps the plant with the latest thrust
-  (zero-order hold); a watchdog zeroes the thrust when none arrived for
-  ``command_timeout_s``.
+  (zero-order hold); the command watchdog (``watchdog.CommandWatchdog``, timeout
+  ``command_timeout_s`` = 0.5 s) enters ``CMD_LOST`` when no valid command arrived for
+  that long and ramps the thrust to zero over ``command_ramp_s``; fresh commands recover.
+
+Every incoming thrust goes through ``sample_filter.ThrustFilter`` (shape, non-finite,
+absurd magnitude, stamp): a rejected command is counted on ``status``
+(``thrust_rejected_<reason>``), logged at most once a second, and refreshes no
+watchdog. A finite command outside the thrust limits is a valid answer and is clamped
+(``ThrustLimits.clamp``); the applied thrust is always clamped. The silence before the
+first command counts from the start (a plant whose controller never answers goes
+``CMD_LOST`` too). Status: ``watchdog_state`` (``WAITING``/``OK``/``CMD_LOST``),
+``watchdog_losses`` and ``watchdog`` (``tripped`` once the watchdog has zeroed the
+thrust, else ``ok``).
 
 Start: with ``start_when_matched`` the node starts once ``odom`` has at least
 ``expected_odom_subscribers`` matched subscriptions and ``thrust`` has a matched
@@ -26,28 +42,51 @@ publisher (polled on the steady clock); otherwise it waits for ``~/start`` (or
 published the last sample, and keeps spinning so that recorders receive everything.
 
 Parameters: the fields of ``PlantNodeConfig`` (see ``plant_config.py``), declared with
-units and ranges; ``dry_run:=true`` declares and logs them, then exits 0.
+units and ranges, plus the node's fault parameters ``lockstep_timeout_s`` (2.0 s) and
+``command_ramp_s`` (1.0 s); ``dry_run:=true`` declares and logs them, then exits 0.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
 import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from usv_formation_msgs_py import conversions, qos, services, topics, validation
 from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params
 
 from usv_formation_msgs_py.frames import time_to_ns
+from usv_formation_control.sample_filter import ThrustFilter
+from usv_formation_control.watchdog import CMD_LOST, CommandWatchdog
+
 from .plant_config import PlantNodeConfig
 
 NODE_KIND = "plant"
 SUPERVISE_PERIOD_S = 0.02
 """Steady-clock period of the start poll, the lockstep stall check and the status heartbeat."""
+LOCKSTEP_TIMEOUT_S = 2.0
+"""Default steady time [s] without the current step's command after which a lockstep plant
+treats its controller as dead and steps with the watchdog output (issue 5)."""
+COMMAND_RAMP_S = 1.0
+"""Default duration [s] of the watchdog's linear ramp of the latest command to zero."""
+THRUST_MAGNITUDE_TOLERANCE = 1e300
+"""Only absurd magnitudes are rejected as ``limits``: a finite command beyond the limits is
+clamped by the plant (the controller's clamp is the limit, the plant's the last word)."""
+
+
+def _declare_float(node: Node, name: str, default: float, description: str) -> float:
+    """A node-level float parameter [s] that must be finite and > 0 (ParameterError otherwise)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    value = node.declare_parameter(name, float(default), ParameterDescriptor(description=description)).value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ParameterError(f"parameter {name!r} must be a finite number >= 0 [s], got {value!r}")
+    return float(value)
 
 
 class PlantNode(Node):
@@ -55,6 +94,14 @@ class PlantNode(Node):
 
     def __init__(self, node_name: str = "plant", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        # Declared before the dataclass, whose unknown-parameter check skips declared ones.
+        self.lockstep_timeout_s = _declare_float(
+            self, "lockstep_timeout_s", LOCKSTEP_TIMEOUT_S,
+            "lockstep: steady time [s] without the current step's thrust before stepping with the watchdog output")
+        self.command_ramp_s = _declare_float(
+            self, "command_ramp_s", COMMAND_RAMP_S, "watchdog: ramp of the latest thrust to zero after a loss [s]")
+        if self.lockstep_timeout_s == 0:
+            raise ParameterError("parameter 'lockstep_timeout_s' must be > 0 [s]")
         self.config: PlantNodeConfig = declare_dataclass(self, PlantNodeConfig)
         self.vessel_id = self._resolve_vessel_id()
         if self.config.dry_run:
@@ -72,6 +119,9 @@ class PlantNode(Node):
         self.nonfinite_commands = 0
         self.applied_tau = np.zeros(2)
         self.watchdog_tripped = False
+        self.thrust_filter = ThrustFilter(self.plant.limits, tolerance=THRUST_MAGNITUDE_TOLERANCE)
+        self.watchdog = CommandWatchdog(
+            cfg.command_timeout_s if cfg.mode == "realtime" else self.lockstep_timeout_s, self.command_ramp_s)
         self._status_every = max(1, round(cfg.status_period_s / cfg.control_period_s))
         self._latest_tau = np.zeros(2)
         self._latest_stamp_ns: int | None = None
@@ -135,6 +185,7 @@ class PlantNode(Node):
         now = time.monotonic()
         self._awaiting_since = now
         self._started_wall = now
+        self.watchdog.feed(now, np.zeros(2))  # silence counts from the start
         self._publish_sample()
         if self.config.mode == "realtime" and self.state == "running":
             self._step_timer = self.create_timer(self.config.control_period_s, self._realtime_step,
@@ -172,53 +223,72 @@ class PlantNode(Node):
 
     def _step(self, tau: np.ndarray) -> None:
         self.applied_tau = self.plant.limits.clamp(np.asarray(tau, dtype=float))
-        self.plant.step(tau)
+        self.plant.step(self.applied_tau)
         self._awaiting_since = time.monotonic()
         self._publish_sample()
+
+    def _filter_command(self, stamp_ns: int, tau: np.ndarray, now: float) -> bool:
+        """ThrustFilter + watchdog feed; a rejected command is counted, logged (<= 1/s) and refreshes nothing."""
+        if validation.check_finite(tau, "thrust") is not None:
+            self.nonfinite_commands += 1
+        f = self.thrust_filter
+        if not f.accept(stamp_ns, tau):
+            if f.should_log(f.last_reason, now):
+                self.get_logger().warning(f.log_line(f.last_reason) + "; command rejected")
+            return False
+        self.watchdog.feed(now, tau)
+        self._last_command_wall = now
+        return True
 
     def _on_thrust(self, msg) -> None:
         stamp_ns, tau = conversions.wrench_to_thrust(msg)
         if self.state != "running":
             self.ignored_commands += 1
             return
-        reason = validation.check_finite(tau, "thrust")
-        if reason is not None:
-            # The core clamps a non-finite entry to 0; count it so that status shows it.
-            self.nonfinite_commands += 1
-            self.get_logger().warning(f"{reason}; non-finite entries are applied as 0", throttle_duration_sec=1.0)
+        now = time.monotonic()
         if self.config.mode == "lockstep":
             if stamp_ns != self.stamp_ns:
                 self.ignored_commands += 1
                 self.get_logger().debug(f"ignored thrust stamped {stamp_ns} ns, waiting for {self.stamp_ns} ns")
                 return
-            self._last_command_wall = time.monotonic()
+            if not self._filter_command(stamp_ns, tau, now):
+                return
+            out = self.watchdog.output(now)
+            self.watchdog_tripped = False
+            if out.recovered:
+                self.get_logger().info(f"watchdog: thrust commands are back at step {self.plant.k}")
             if self.level != conversions.OK:
                 self.level, self.message = conversions.OK, "running"
-            self._step(tau)
+            self._step(tau)  # the command itself: bit-identical to sim
         else:
             # Realtime: hold the latest command that answers a published sample.
             if stamp_ns > self.stamp_ns or (self._latest_stamp_ns is not None and stamp_ns < self._latest_stamp_ns):
                 self.ignored_commands += 1
                 return
+            if not self._filter_command(stamp_ns, tau, now):
+                return
             self._latest_tau = tau
             self._latest_stamp_ns = stamp_ns
-            self._last_command_wall = time.monotonic()
 
     def _realtime_step(self) -> None:
         if self.state != "running":
             return
-        # Silence is measured from the last command, or from the start before the first one.
-        last = self._last_command_wall if self._last_command_wall is not None else self._started_wall
-        tripped = time.monotonic() - last > self.config.command_timeout_s
-        if tripped != self.watchdog_tripped:
-            self.watchdog_tripped = tripped
-            if tripped:
-                self.level = conversions.WARN
-                self.message = f"watchdog: no thrust for {self.config.command_timeout_s} s, thrust zeroed"
-                self.get_logger().warning(self.message)
-            else:
-                self.level, self.message = conversions.OK, "running"
-        self._step(np.zeros(2) if tripped else self._latest_tau)
+        # Silence is measured from the last valid command, or from the start before the first one.
+        self._step(self._watchdog_tau(time.monotonic()))
+
+    def _watchdog_tau(self, now: float) -> np.ndarray:
+        """The watchdog's thrust at ``now``; logs one warning per loss and one line per recovery."""
+        out = self.watchdog.output(now)
+        if out.warn:
+            self.level = conversions.WARN
+            self.message = (f"CMD_LOST: no valid thrust for {out.age_s:.2f} s (> {self.watchdog.timeout_s:g} s), "
+                            f"ramping to zero over {self.watchdog.ramp_s:g} s")
+            self.get_logger().warning(self.message)
+        elif out.recovered:
+            self.level, self.message = conversions.OK, "running"
+            self.get_logger().info("watchdog: thrust commands are back")
+        self.watchdog_tripped = out.state == CMD_LOST and not np.any(out.tau)
+        return out.tau
 
     # --- supervision and status -----------------------------------------------------------
     def _command_age(self) -> float | None:
@@ -230,13 +300,18 @@ class PlantNode(Node):
         if self.state == "waiting" and cfg.start_when_matched and self.graph_ready():
             self.get_logger().info("graph matched: starting")
             self.start()
-        elif (self.state == "running" and cfg.mode == "lockstep"
-              and now - self._awaiting_since > cfg.command_timeout_s and self._stall_warned_step != self.plant.k):
-            self._stall_warned_step = self.plant.k
-            self.level = conversions.WARN
-            self.message = (f"no thrust stamped {self.stamp_ns} ns (step {self.plant.k}) "
-                            f"after {cfg.command_timeout_s} s")
-            self.get_logger().warning(self.message)
+        elif self.state == "running" and cfg.mode == "lockstep":
+            waited = now - self._awaiting_since
+            lost = self.watchdog.state == CMD_LOST
+            if waited > self.lockstep_timeout_s or (lost and waited > cfg.control_period_s):
+                # Dead controller: step with the watchdog output so that the run goes on.
+                self._step(self._watchdog_tau(now))
+            elif waited > cfg.command_timeout_s and not lost and self._stall_warned_step != self.plant.k:
+                self._stall_warned_step = self.plant.k
+                self.level = conversions.WARN
+                self.message = (f"no thrust stamped {self.stamp_ns} ns (step {self.plant.k}) "
+                                f"after {cfg.command_timeout_s} s")
+                self.get_logger().warning(self.message)
         if now - self._last_status_wall >= cfg.status_period_s:
             self._publish_status(force=True)
         else:
@@ -254,7 +329,10 @@ class PlantNode(Node):
             "nonfinite_commands": int(self.nonfinite_commands),
             "tau_u_applied": float(self.applied_tau[0]),
             "tau_r_applied": float(self.applied_tau[1]),
-            "watchdog": ("tripped" if self.watchdog_tripped else "ok") if self.config.mode == "realtime" else "off",
+            "watchdog": "tripped" if self.watchdog_tripped else "ok",
+            "watchdog_state": self.watchdog.state,
+            "watchdog_losses": int(self.watchdog.losses),
+            **self.thrust_filter.status_items(),
             "odom_subscribers": int(self.odom_pub.get_subscription_count()),
             "thrust_publishers": int(self.thrust_sub.get_publisher_count()),
             # Matched readers of the other outputs, so that an orchestrator can tell the
@@ -272,7 +350,7 @@ class PlantNode(Node):
     def _publish_status(self, force: bool) -> None:
         """Publish when forced (period, step multiple) or when state, level or watchdog changed
         (while waiting also when a matched count changed, so the graph's progress shows at once)."""
-        key = (self.state, self.level, self.watchdog_tripped,
+        key = (self.state, self.level, self.watchdog_tripped, self.watchdog.state,
                self._matched_counts() if self.state == "waiting" else None)
         if not force and key == self._last_status_key:
             return
@@ -301,6 +379,10 @@ def main(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down while a callback was publishing: a clean stop.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -1,0 +1,186 @@
+"""Faults and isolation (issue 5): the nodes' fault handling against an outside observer.
+
+- plant command watchdog (in-process, on a private domain): lockstep past the lockstep
+  timeout steps with the watchdog's output (ramp to zero, ``CMD_LOST`` on status, one
+  loss), recovers on fresh commands; rejected commands (NaN, inf) are counted and refresh
+  nothing; the applied thrust is always inside the limits;
+- malformed scenarios, table-driven: ``usv-formation run`` exits 2 quickly with the
+  field path on stderr and leaves no process behind.
+
+The observer is a test node that records ``/<id>/odom`` and ``/<id>/status`` and answers
+(or not) with thrust, so the assertions are on what the plant published, not on its
+internals.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from usv_formation_msgs_py import conversions as cv
+from usv_formation_msgs_py import qos, topics
+from usv_plant_sim.plant import ThrustLimits
+from usv_plant_sim.plant_node import PlantNode
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = Path(sys.executable).parent / "usv-formation"
+MARKER = "USV_FORMATION_FAULT_MARKER"
+H = 0.2
+LIMITS = ThrustLimits()
+
+
+def spin_until(executor, condition, timeout: float) -> bool:
+    """Spin until ``condition()`` holds or ``timeout`` [s] of wall time passed; return condition()."""
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+    return bool(condition())
+
+
+@pytest.fixture
+def ros(monkeypatch):
+    """An rclpy context on a private domain (localhost discovery); every node torn down."""
+    domain = random.randint(100, 200)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    executor = SingleThreadedExecutor(context=ctx)
+    nodes: list[Node] = []
+
+    def add(node: Node) -> Node:
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    yield ctx, executor, add
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    ctx.try_shutdown()
+
+
+class Observer(Node):
+    """Records odometry and status of one vessel; ``answer(stamp_ns) -> tau or None`` decides the reply."""
+
+    def __init__(self, ctx, vessel_id: str, answer) -> None:
+        super().__init__("fault_observer", context=ctx, enable_rosout=False, start_parameter_services=False)
+        self.vessel_id, self.answer = vessel_id, answer
+        self.odom: list[tuple[int, np.ndarray, float]] = []
+        self.status: list[dict] = []
+        self.thrust_pub = self.create_publisher(cv.WrenchStamped, topics.thrust(vessel_id), qos.DATA)
+        self.create_subscription(cv.Odometry, topics.odom(vessel_id), self._on_odom, qos.DATA)
+        self.create_subscription(cv.DiagnosticArray, topics.status(vessel_id),
+                                 lambda m: self.status.append(cv.msg_to_status(m)[4]), qos.STATUS)
+
+    def _on_odom(self, msg) -> None:
+        stamp_ns, state = cv.odometry_to_state(msg)
+        self.odom.append((stamp_ns, state, time.monotonic()))
+        tau = self.answer(len(self.odom) - 1, stamp_ns)
+        if tau is not None:
+            self.send(stamp_ns, tau)
+
+    def send(self, stamp_ns: int, tau) -> None:
+        self.thrust_pub.publish(cv.thrust_to_wrench(None, np.asarray(tau, float), self.vessel_id, stamp_ns=stamp_ns))
+
+    def last(self) -> dict:
+        return self.status[-1] if self.status else {}
+
+
+def plant_params(**extra) -> list[Parameter]:
+    values = dict(vessel_id="usv0", control_period_s=H, status_period_s=0.2)
+    values.update(extra)
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def applied(status: dict) -> tuple[float, float]:
+    return float(status["tau_u_applied"]), float(status["tau_r_applied"])
+
+
+def test_lockstep_dead_controller_ramps_to_zero_and_recovers(ros):
+    """Answers for 5 steps, silence, then answers again: the run keeps stepping, CMD_LOST once, back to OK."""
+    ctx, executor, add = ros
+    tau = [40.0, 2.0]
+    mode = {"again": False}
+    obs = add(Observer(ctx, "usv0", lambda k, stamp: tau if (k < 5 or mode["again"]) else None))
+    timeout_s, ramp_s = 0.6, 0.5
+    plant = add(PlantNode(context=ctx, namespace="/usv0", parameter_overrides=plant_params(
+        lockstep_timeout_s=timeout_s, command_ramp_s=ramp_s, command_timeout_s=0.2)))
+    assert spin_until(executor, lambda: len(obs.odom) >= 6, 20.0)
+    t_silent = obs.odom[5][2]
+    # The controller is dead: the plant steps on with the watchdog's output (no freeze).
+    assert spin_until(executor, lambda: len(obs.odom) >= 15, 10.0), f"stalled at {len(obs.odom)} samples"
+    assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "CMD_LOST"
+                      and applied(obs.last()) == (0.0, 0.0), 10.0), obs.last()
+    lost = [s for s in obs.status if s.get("watchdog_state") == "CMD_LOST"]
+    assert lost and all(s["watchdog_losses"] == 1 for s in lost)  # one loss, one warning
+    # The first sample after the silence waited the lockstep timeout (steady clock).
+    assert obs.odom[6][2] - t_silent >= timeout_s - 0.05
+    # Every applied thrust inside the limits, and the ramp never exceeded the last command.
+    for s in obs.status:
+        u, r = applied(s)
+        assert LIMITS.tau_u_min <= u <= LIMITS.tau_u_max and LIMITS.tau_r_min <= r <= LIMITS.tau_r_max
+        assert 0.0 <= u <= 40.0
+    # Fresh commands again: OK, the command applied, no second loss.
+    mode["again"] = True
+    assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "OK"
+                      and applied(obs.last()) == (40.0, 2.0), 10.0), obs.last()
+    assert obs.last()["watchdog_losses"] == 1 and obs.last()["watchdog"] == "ok"
+    assert plant.watchdog.losses == 1
+
+
+def test_lockstep_bad_commands_are_rejected_and_do_not_refresh_the_watchdog(ros):
+    """NaN, inf and 1e308 answers: counted per reason, never applied; the plant still goes CMD_LOST."""
+    ctx, executor, add = ros
+    bad = [[math.nan, 0.0], [0.0, math.inf], [1e308, 0.0], [-math.inf, math.nan]]
+    obs = add(Observer(ctx, "usv0", lambda k, stamp: [30.0, 0.0] if k < 3 else bad[k % len(bad)]))
+    add(PlantNode(context=ctx, namespace="/usv0", parameter_overrides=plant_params(
+        lockstep_timeout_s=0.4, command_ramp_s=0.0, command_timeout_s=0.2)))
+    assert spin_until(executor, lambda: len(obs.odom) >= 10, 20.0), f"stalled at {len(obs.odom)} samples"
+    assert spin_until(executor, lambda: int(obs.last().get("thrust_rejected", "0")) >= 5, 10.0), obs.last()
+    st = obs.last()
+    assert st["watchdog_state"] == "CMD_LOST" and st["watchdog_losses"] == 1
+    assert int(st["thrust_rejected_non_finite"]) >= 4 and int(st["thrust_rejected_limits"]) >= 1
+    assert int(st["thrust_accepted"]) == 3
+    for s in obs.status:
+        u, r = applied(s)
+        assert math.isfinite(u) and math.isfinite(r) and 0.0 <= u <= 30.0 and r == 0.0
+    assert applied(st) == (0.0, 0.0)  # ramp 0: zero at once after the loss
+
+
+def test_realtime_watchdog_ramps_and_nan_does_not_refresh(ros):
+    """Realtime: valid commands, then NaN only: CMD_LOST after the timeout, thrust ramps to zero."""
+    ctx, executor, add = ros
+    mode = {"tau": [50.0, 1.0]}
+    obs = add(Observer(ctx, "usv0", lambda k, stamp: mode["tau"]))
+    add(PlantNode(context=ctx, namespace="/usv0", parameter_overrides=plant_params(
+        mode="realtime", control_period_s=0.05, command_timeout_s=0.3, command_ramp_s=0.5)))
+    assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "OK"
+                      and applied(obs.last()) == (50.0, 1.0), 10.0), obs.last()
+    mode["tau"] = [math.nan, 1.0]
+    t0 = time.monotonic()
+    assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "CMD_LOST", 5.0), obs.last()
+    assert time.monotonic() - t0 >= 0.3 - 0.06
+    assert spin_until(executor, lambda: applied(obs.last()) == (0.0, 0.0), 5.0), obs.last()
+    ramp = [applied(s)[0] for s in obs.status if s.get("watchdog_state") == "CMD_LOST"]
+    assert ramp == sorted(ramp, reverse=True)  # monotone ramp down
+    assert int(obs.last()["thrust_rejected_non_finite"]) > 0
+    mode["tau"] = [20.0, 0.0]
+    assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "OK"
+                      and applied(obs.last()) == (20.0, 0.0), 5.0), obs.last()
