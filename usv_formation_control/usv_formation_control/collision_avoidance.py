@@ -18,11 +18,10 @@ points at it, and returns to the formation reference once clear:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from usv_plant_sim.vessel_model import rotation
 
 
 @dataclass(frozen=True)
@@ -44,27 +43,27 @@ class CollisionAvoidanceConfig:
             raise ValueError("collision_avoidance: d_safe, max_offset and offset_rate must be positive, horizon_s >= 0")
 
 
-def world_velocity(state: np.ndarray) -> np.ndarray:
-    """[x', y'] of a vessel state [x, y, psi, u, v, r] [m/s]."""
-    return rotation(state[2]) @ state[3:5]
+def world_velocity(state) -> tuple[float, float]:
+    """(x', y') of a vessel state [x, y, psi, u, v, r] [m/s]."""
+    c, s = math.cos(state[2]), math.sin(state[2])
+    u, v = float(state[3]), float(state[4])
+    return c * u - s * v, s * u + c * v
 
 
-def closest_approach(own: np.ndarray, neighbour: np.ndarray) -> tuple[float, float, float]:
+def closest_approach(own, neighbour) -> tuple[float, float, float]:
     """(distance now, time of the closest approach >= 0, distance then) for straight-line motion."""
-    rel = neighbour[:2] - own[:2]
-    vrel = world_velocity(own) - world_velocity(neighbour)  # own velocity relative to the neighbour
-    d = float(np.hypot(*rel))
-    speed2 = float(vrel @ vrel)
-    t_cpa = 0.0 if speed2 < 1e-12 else max(0.0, float(rel @ vrel) / speed2)
-    d_cpa = float(np.hypot(*(rel - vrel * t_cpa)))
-    return d, t_cpa, d_cpa
+    return _approach(own, neighbour)[:3]
 
 
-def miss_vector(own: np.ndarray, neighbour: np.ndarray, t_cpa: float) -> np.ndarray:
-    """From own position to the neighbour's at the closest approach (straight lines)."""
-    rel = neighbour[:2] - own[:2]
-    vrel = world_velocity(own) - world_velocity(neighbour)
-    return rel - vrel * t_cpa
+def _approach(own, neighbour) -> tuple[float, float, float, float, float]:
+    """closest_approach plus the miss vector (own position to the neighbour's at that time)."""
+    rx, ry = float(neighbour[0]) - float(own[0]), float(neighbour[1]) - float(own[1])
+    (ox, oy), (nx, ny) = world_velocity(own), world_velocity(neighbour)
+    vx, vy = ox - nx, oy - ny  # own velocity relative to the neighbour
+    speed2 = vx * vx + vy * vy
+    t_cpa = 0.0 if speed2 < 1e-12 else max(0.0, (rx * vx + ry * vy) / speed2)
+    mx, my = rx - vx * t_cpa, ry - vy * t_cpa
+    return math.hypot(rx, ry), t_cpa, math.hypot(mx, my), mx, my
 
 
 class CollisionAvoidance:
@@ -83,34 +82,36 @@ class CollisionAvoidance:
     def __init__(self, config: CollisionAvoidanceConfig) -> None:
         self.config = config
         self.offset = np.zeros(2)
+        self._ox, self._oy = 0.0, 0.0
 
-    def step(self, own: np.ndarray, neighbours: list[np.ndarray]) -> np.ndarray:
+    def step(self, own, neighbours: list) -> np.ndarray:
+        # Python floats: a few 2-vectors per neighbour, where numpy calls cost more.
         cfg = self.config
-        want = np.zeros(2)
+        wx = wy = 0.0
         if cfg.enabled:
             clearance = 2.0 * cfg.d_safe
             for nb in neighbours:
-                d, t_cpa, d_cpa = closest_approach(own, nb)
+                d, t_cpa, d_cpa, mx, my = _approach(own, nb)
                 if t_cpa <= 0.0 or t_cpa > cfg.horizon_s or d_cpa >= clearance:
                     continue
-                miss = miss_vector(own, nb, t_cpa)
-                norm = float(np.hypot(*miss))
-                if norm > 1e-6:
-                    away = -miss / norm
+                if d_cpa > 1e-6:
+                    ax, ay = -mx / d_cpa, -my / d_cpa
                 else:  # head-on: to starboard of the line of sight
-                    los = (nb[:2] - own[:2]) / max(d, 1e-9)
-                    away = np.array([los[1], -los[0]])
-                want += away * (clearance - d_cpa)
-            size = float(np.hypot(*want))
+                    dd = max(d, 1e-9)
+                    ax, ay = (float(nb[1]) - float(own[1])) / dd, -(float(nb[0]) - float(own[0])) / dd
+                wx += ax * (clearance - d_cpa)
+                wy += ay * (clearance - d_cpa)
+            size = math.hypot(wx, wy)
             if size > cfg.max_offset:
-                want *= cfg.max_offset / size
-        change = want - self.offset
-        size = float(np.hypot(*change))
+                wx, wy = wx * cfg.max_offset / size, wy * cfg.max_offset / size
+        cx, cy = wx - self._ox, wy - self._oy
+        size = math.hypot(cx, cy)
         if size > cfg.offset_rate:
-            change *= cfg.offset_rate / size
-        self.offset = self.offset + change
+            cx, cy = cx * cfg.offset_rate / size, cy * cfg.offset_rate / size
+        self._ox, self._oy = self._ox + cx, self._oy + cy
+        self.offset = np.array([self._ox, self._oy])
         return self.offset.copy()
 
     @property
     def active(self) -> bool:
-        return bool(np.any(self.offset != 0.0))
+        return self._ox != 0.0 or self._oy != 0.0
