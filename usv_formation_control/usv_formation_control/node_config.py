@@ -113,8 +113,8 @@ _COMMON_DOC = """
 
 
 @dataclass(frozen=True)
-class LeaderNodeConfig:
-    __doc__ = "Parameters of ``leader_node``: dual MPC on ``path`` plus the formation reference." + _COMMON_DOC
+class _VesselNodeConfig:
+    """The parameters every controller node has (see ``_COMMON_DOC``)."""
 
     vessel_id: str = field(default="", metadata=_md("Vessel id (namespace, frame prefix); empty: from the namespace"))
     control_period_s: float = field(default=0.2, metadata=_md("Control period h; stamps are t_k = k h", "s", 1e-3, 10.0))
@@ -124,18 +124,24 @@ class LeaderNodeConfig:
     model: VesselParams = field(default_factory=VesselParams)
     limits: LimitsSpec = field(default_factory=LimitsSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
-    path: PathConfig = field(default_factory=PathConfig)
     max_speed: float = field(default=50.0, metadata=_md(
         "Reject an odometry sample faster than this (0: no check)", "m/s", 0.0, 1e4))
     max_jump: float = field(default=100.0, metadata=_md(
         "Reject an odometry sample farther than this from the previous one (0: no check)", "m", 0.0, 1e6))
     waiting_status_period_s: float = field(default=0.1, metadata=_md(
-        "Wall-clock period of the 'waiting' status (matched endpoint counts) before the first sample", "s", 0.01, 60.0))
+        "Wall-clock period of the 'waiting' status (matched endpoint counts) before the first step", "s", 0.01, 60.0))
     dry_run: bool = field(default=False, metadata=_md("Declare and log the parameters, then exit 0"))
 
     def __post_init__(self) -> None:
         _check_own_fields(self)
         _check_id("vessel_id", self.vessel_id, allow_empty=True)
+
+
+@dataclass(frozen=True)
+class LeaderNodeConfig(_VesselNodeConfig):
+    __doc__ = "Parameters of ``leader_node``: dual MPC on ``path`` plus the formation reference." + _COMMON_DOC
+
+    path: PathConfig = field(default_factory=PathConfig)
 
     def partial_scenario(self, vessel_id: str | None = None) -> Scenario:
         """The scenario as this node knows it (see the module docstring)."""
@@ -157,37 +163,21 @@ class LeaderNodeConfig:
 
 
 @dataclass(frozen=True)
-class FollowerNodeConfig:
+class FollowerNodeConfig(_VesselNodeConfig):
     __doc__ = ("Parameters of ``follower_node``: desired state from the formation reference and "
                "``offset``, collision avoidance against ``neighbours``, dual MPC." + _COMMON_DOC)
 
-    vessel_id: str = field(default="", metadata=_md("Vessel id (namespace, frame prefix); empty: from the namespace"))
     leader_id: str = field(default="usv0", metadata=_md("The leader's vessel id (one of neighbours)"))
     neighbours: tuple[str, ...] = field(default=(), metadata=_md(
         "Every other vessel id of the formation, in scenario order; /<id>/odom of each is read "
         "for collision avoidance (section 3.6) and step k waits for all of them"))
     offset: tuple[float, float] = field(default=(0.0, 0.0), metadata=_md(
         "L_j = [Lx, Ly] in the leader's body frame (eq. 5)", "m", -1e4, 1e4))
-    control_period_s: float = field(default=0.2, metadata=_md("Control period h; stamps are t_k = k h", "s", 1e-3, 10.0))
-    initial: tuple[float, float, float, float, float] = field(
-        default=(0.0, 0.0, 0.0, 0.0, 0.0),
-        metadata=_md("Initial [x, y, psi, u, v] of the vessel (controller start state)", "m, m, rad, m/s, m/s", -1e6, 1e6))
-    model: VesselParams = field(default_factory=VesselParams)
-    limits: LimitsSpec = field(default_factory=LimitsSpec)
-    controller: ControllerSpec = field(default_factory=ControllerSpec)
-    max_speed: float = field(default=50.0, metadata=_md(
-        "Reject an odometry sample faster than this (0: no check)", "m/s", 0.0, 1e4))
-    max_jump: float = field(default=100.0, metadata=_md(
-        "Reject an odometry sample farther than this from the previous one (0: no check)", "m", 0.0, 1e6))
     max_pending_steps: int = field(default=2000, metadata=_md(
         "Steps of inputs buffered ahead of the current one before the oldest are dropped", "1", 10, 1_000_000))
-    waiting_status_period_s: float = field(default=0.1, metadata=_md(
-        "Wall-clock period of the 'waiting' status (matched endpoint counts) before the first step", "s", 0.01, 60.0))
-    dry_run: bool = field(default=False, metadata=_md("Declare and log the parameters, then exit 0"))
 
     def __post_init__(self) -> None:
-        _check_own_fields(self)
-        _check_id("vessel_id", self.vessel_id, allow_empty=True)
+        super().__post_init__()
         _check_id("leader_id", self.leader_id)
         for i, n in enumerate(self.neighbours):
             _check_id(f"neighbours[{i}]", n)
