@@ -196,9 +196,12 @@ class TerminalWeightTracker:
     """
 
     def __init__(self, riccati_iterations: int = 2, refresh_steps: int = 5,
-                 lqr_regularisation: float = 1e-6) -> None:
+                 lqr_regularisation: float = 1e-6, phase: int = 0) -> None:
         self.riccati_iterations = riccati_iterations
         self.refresh_steps = refresh_steps
+        self.phase = phase
+        """Steps by which the refreshes after the first are brought forward: two trackers
+        of one vessel with different phases never refresh in the same step (p99 time)."""
         self.lqr_regularisation = lqr_regularisation
         self._p: np.ndarray | None = None
         self._weight: np.ndarray | None = None
@@ -220,7 +223,7 @@ class TerminalWeightTracker:
                 t = self._t = np.eye(at.shape[0])
             t[:2, :2] = ((c, -s), (s, c))
             return t.dot(self._weight).dot(t.T)
-        self._age = 1
+        self._age = 1 + (self.phase if self._weight is None else 0)
         self._heading = heading
         self._weight = self._solve(at, bt, q_state, r, kappa)
         return self._weight

@@ -186,11 +186,11 @@ class ControlOutput:
 class _MPCStage:
     """One condensed MPC with its QP backend and the shifted-plan memory."""
 
-    def __init__(self, nx: int, horizon: HorizonConfig, solver: str) -> None:
+    def __init__(self, nx: int, horizon: HorizonConfig, solver: str, terminal_phase: int = 0) -> None:
         self.mpc = CondensedMPC(nx, NU, horizon)
         self.solver = make_solver(solver)
         self.plan: np.ndarray | None = None
-        self.terminal = TerminalWeightTracker()
+        self.terminal = TerminalWeightTracker(phase=terminal_phase)
         # A~, B~ of the current linearisation, rewritten in place every step.
         self.at, self.bt = augmented_buffers(nx, NU)
 
@@ -264,7 +264,8 @@ class DualMPC:
         self.virtual_input = state0[[3, 5]].copy()
         self._virtual_input_prev = self.virtual_input.copy()
         self.mode = 0 if config.use_virtual_usv else 1
-        self.controller1 = _MPCStage(NX_VIRTUAL, config.horizon, config.qp_solver)
+        # Controller 1 refreshes its terminal weight between controller 2's refreshes.
+        self.controller1 = _MPCStage(NX_VIRTUAL, config.horizon, config.qp_solver, terminal_phase=2)
         self.controller2 = _MPCStage(NX, config.horizon, config.qp_solver)
         self.observer = DisturbanceObserver(params, config.observer)
         self.u_mpc = np.zeros(NU)

@@ -19,9 +19,8 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from usv_plant_sim.vessel_model import VesselParams, inverse_dynamics, rotation, wrap_angle
+from usv_plant_sim.vessel_model import VesselParams, wrap_angle
 
-_SKEW = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
 class Curve(Protocol):
@@ -119,21 +118,24 @@ def reference_from_derivatives(params: VesselParams, p: np.ndarray, dp: np.ndarr
     by a multiple of 2 pi to lie within pi of it. Below ``min_speed`` [m/s] the heading
     is held at ``previous_psi`` (or 0) and r_d = 0, since atan2 is undefined at rest.
     """
-    speed2 = float(dp @ dp)
+    # Python floats: a handful of 2-vector operations, where numpy calls cost more.
+    x, y = float(p[0]), float(p[1])
+    dx, dy, ddx, ddy = float(dp[0]), float(dp[1]), float(ddp[0]), float(ddp[1])
+    speed2 = dx * dx + dy * dy
     speed = math.sqrt(speed2)
+    m = params
     if speed < min_speed:
         psi = previous_psi if previous_psi is not None else 0.0
-        return ReferencePoint(np.array([p[0], p[1], psi, 0.0, 0.0, 0.0]),
-                              inverse_dynamics(params, np.zeros(3), np.zeros(3)))
-    psi = math.atan2(dp[1], dp[0])
+        return ReferencePoint(np.array([x, y, psi, 0.0, 0.0, 0.0]), np.array([0.0, 0.0]))
+    psi = math.atan2(dy, dx)
     if previous_psi is not None:
         psi = previous_psi + wrap_angle(psi - previous_psi)
-    r = (dp[0] * ddp[1] - dp[1] * ddp[0]) / speed2
-    u_dot = float(dp @ ddp) / speed
+    r = (dx * ddy - dy * ddx) / speed2
+    u_dot = (dx * ddx + dy * ddy) / speed
     r_dot = 0.0 if dddp is None else curve_yaw_acceleration(dp, ddp, dddp)
-    nu = np.array([speed, 0.0, r])
-    thrust = inverse_dynamics(params, nu, np.array([u_dot, 0.0, r_dot]))
-    return ReferencePoint(np.array([p[0], p[1], psi, speed, 0.0, r]), thrust)
+    # Inverse dynamics of eq. 3 with v_d = 0 (surge and yaw equations).
+    thrust = np.array([m.m11 * u_dot + m.d11 * speed, m.m33 * r_dot + m.d33 * r])
+    return ReferencePoint(np.array([x, y, psi, speed, 0.0, r]), thrust)
 
 
 def curve_yaw_acceleration(dp: np.ndarray, ddp: np.ndarray, dddp: np.ndarray) -> float:
@@ -162,13 +164,14 @@ FRAME_SIZE = 9
 
 def offset_point(frame: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Y = Y_f + R(psi_f) L (eq. 5 / 32) and its first two time derivatives."""
-    psi, dpsi, ddpsi = frame[2], frame[5], frame[8]
-    rl = rotation(psi) @ offset
-    srl = _SKEW @ rl
-    p = frame[0:2] + rl
-    dp = frame[3:5] + dpsi * srl
-    ddp = frame[6:8] + ddpsi * srl - dpsi * dpsi * rl
-    return p, dp, ddp
+    x, y, psi, dx, dy, dpsi, ddx, ddy, ddpsi = (float(v) for v in frame)
+    lx, ly = float(offset[0]), float(offset[1])
+    c, s = math.cos(psi), math.sin(psi)
+    rx, ry = c * lx - s * ly, s * lx + c * ly  # R(psi) L
+    sx, sy = -ry, rx  # S R(psi) L, S = [[0, -1], [1, 0]]
+    w2 = dpsi * dpsi
+    return (np.array([x + rx, y + ry]), np.array([dx + dpsi * sx, dy + dpsi * sy]),
+            np.array([ddx + ddpsi * sx - w2 * rx, ddy + ddpsi * sy - w2 * ry]))
 
 
 def follower_reference(params: VesselParams, frame: np.ndarray, offset: np.ndarray,
