@@ -184,3 +184,189 @@ def test_realtime_watchdog_ramps_and_nan_does_not_refresh(ros):
     mode["tau"] = [20.0, 0.0]
     assert spin_until(executor, lambda: obs.last().get("watchdog_state") == "OK"
                       and applied(obs.last()) == (20.0, 0.0), 5.0), obs.last()
+
+
+# --- the orchestrator: heartbeats, enclaves, malformed scenarios -------------------------------
+
+CASE1 = ROOT / "scenarios" / "case1_sinusoid.yaml"
+
+
+def marker_pids(marker: str) -> list[int]:
+    """Live processes whose environment holds MARKER=marker (every child inherits it)."""
+    needle = f"{MARKER}={marker}".encode()
+    pids = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            env = Path(f"/proc/{entry}/environ").read_bytes().split(b"\0")
+            state = Path(f"/proc/{entry}/stat").read_bytes().rsplit(b")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if needle in env and state != b"Z":
+            pids.append(int(entry))
+    return pids
+
+
+class Run:
+    """``usv-formation run`` as a subprocess in its own session with its own marker; killed on close."""
+
+    def __init__(self, scenario: Path, out: Path, *args: str) -> None:
+        self.marker = uuid.uuid4().hex
+        self.stopped: list[int] = []
+        env = dict(os.environ, **{MARKER: self.marker}, PYTHONUNBUFFERED="1")
+        self.stderr_path = out.with_suffix(".stderr")
+        with open(out.with_suffix(".stdout"), "wb") as so, open(self.stderr_path, "wb") as se:
+            self.proc = subprocess.Popen(
+                [str(CLI), "run", str(scenario), "--out", str(out), "--domain-id", str(random.randint(100, 200)),
+                 *args], env=env, stdout=so, stderr=se, stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace")
+
+    def wait_for(self, cond, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if self.proc.poll() is not None:
+                raise AssertionError(f"run ended ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}:\n{self.stderr()}")
+            time.sleep(0.05)
+
+    def node_pid(self, executable: str, namespace: str) -> int | None:
+        for pid in marker_pids(self.marker):
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if any(c.endswith(executable.encode()) for c in cmd) and f"__ns:=/{namespace}".encode() in cmd:
+                return pid
+        return None
+
+    def children_gone(self, timeout: float = 30.0) -> list[int]:
+        deadline = time.monotonic() + timeout
+        left = marker_pids(self.marker)
+        while left and time.monotonic() < deadline:
+            time.sleep(0.1)
+            left = marker_pids(self.marker)
+        return left
+
+    def close(self) -> None:
+        import signal
+
+        for pid in self.stopped:  # never leave a stopped process behind
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=10)
+        for pid in marker_pids(self.marker):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+@pytest.fixture
+def runs():
+    started: list[Run] = []
+
+    def start(*args, **kw) -> Run:
+        r = Run(*args, **kw)
+        started.append(r)
+        return r
+
+    yield start
+    for r in started:
+        r.close()
+
+
+def test_enclave_path_is_filled_per_child():
+    from usv_formation_control.orchestrator import NodeLaunch, enclave_path
+
+    plant = NodeLaunch("usv1_plant", "usv_plant_sim", "plant_node", "/usv1", "plant", "plant", "usv1", "")
+    rec = NodeLaunch("recorder", "usv_formation_control", "recorder_node", "/", "recorder", "recorder", None, "")
+    assert enclave_path("/usv_formation/{id}/{node}", plant) == "/usv_formation/usv1/plant"
+    assert enclave_path("/usv_formation/{id}/{node}", rec) == "/usv_formation/run/recorder"
+    assert enclave_path("/shared", plant) == "/shared"
+
+
+def test_sigstop_leader_is_detected_by_the_heartbeat(tmp_path, runs):
+    """SIGSTOP the leader: no exit, so only the heartbeat can see it; reported as not answering, exit 1,
+    readable bag whose leader statuses stop, no process left (SIGCONT 3 s later does not undo the abort)."""
+    import signal
+
+    from usv_formation_control.bag.reader import open_bag
+    from usv_formation_control.bag_timeseries import read_samples
+    from usv_formation_control.scenario import load_scenario
+
+    out = tmp_path / "out"
+    run = runs(CASE1, out, "--set", "duration_s=30", "--heartbeat-timeout-s", "1.5")
+    run.wait_for(lambda: "(10 %" in run.stderr(), 120.0, "10 % progress")
+    pid = run.node_pid("leader_node", "usv0")
+    assert pid is not None
+    os.kill(pid, signal.SIGSTOP)
+    run.stopped.append(pid)
+    t_stop = time.monotonic()
+    try:
+        code = run.proc.wait(timeout=60)
+    finally:
+        time.sleep(max(0.0, 3.0 - (time.monotonic() - t_stop)))
+        os.kill(pid, signal.SIGCONT) if pid in marker_pids(run.marker) else None
+    err = run.stderr()
+    assert code == 1, err
+    assert "usv0_leader" in err and "not answering for" in err and "last lines" in err, err
+    assert "died" not in err  # detected by silence, not by an exit
+    assert run.children_gone() == []
+    reader = open_bag(out / "bag")
+    assert not reader.truncated, reader.damage
+    sc = load_scenario(CASE1, ["duration_s=30"])
+    samples = read_samples(open_bag(out / "bag"), sc)
+    leader_steps = sorted(samples.vessels["usv0"].records)
+    assert leader_steps and leader_steps[0] == 0
+    assert 0.1 * sc.steps <= len(leader_steps) < sc.steps  # recorded up to the stop, then silence
+
+
+def _cli_startup_s() -> float:
+    t0 = time.monotonic()
+    subprocess.run([str(CLI), "--help"], capture_output=True, check=True)
+    return time.monotonic() - t0
+
+
+MALFORMED = [
+    # (name, text edit of Case I or None, --set overrides, field path expected on stderr)
+    ("not_a_number", ("control_period_s: 0.2 ", "control_period_s: abc "), [], "control_period_s"),
+    ("negative_mass", ("m11: 25.8", "m11: -25.8"), [], "vessel_model: m11"),
+    ("short_initial", ("initial: [-12.0, -12.0, 0.0, 0.0, 0.0]", "initial: [-12.0, -12.0]"), [],
+     "vessels[1].initial"),
+    ("bad_role", ("role: leader, ", "role: captain,"), [], "vessels[0].role"),
+    ("limits_reversed", ("tau_u: [0.0, 80.0]", "tau_u: [80.0, 0.0]"), [], "limits.tau_u"),
+    ("unknown_solver", ("qp_solver: daqp", "qp_solver: nosuch"), [], "controller.qp_solver"),
+    ("yaml_syntax", ("vessels:", "vessels: [\n"), [], "YAML syntax error"),
+    ("set_negative_duration", None, ["duration_s=-1"], "duration_s"),
+    ("set_unknown_key", None, ["controller.no_such_key=1"], "controller.no_such_key"),
+]
+
+
+@pytest.mark.parametrize("name,edit,overrides,field_path", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_scenario_exits_2_quickly_and_starts_nothing(tmp_path, runs, name, edit, overrides, field_path):
+    text = CASE1.read_text()
+    if edit is not None:
+        assert edit[0] in text
+        text = text.replace(edit[0], edit[1], 1)
+    scenario = tmp_path / f"{name}.yaml"
+    scenario.write_text(text)
+    startup = _cli_startup_s()
+    args = [a for o in overrides for a in ("--set", o)]
+    t0 = time.monotonic()
+    run = runs(scenario, tmp_path / "out", *args)
+    code = run.proc.wait(timeout=30)
+    elapsed = time.monotonic() - t0
+    err = run.stderr()
+    assert code == 2, err
+    assert field_path in err, err
+    assert elapsed <= 2.0 + startup, f"{elapsed:.2f} s (start-up {startup:.2f} s)"
+    assert run.children_gone(timeout=5.0) == []
+    assert not (tmp_path / "out" / "bag").exists() and not (tmp_path / "out" / "logs").exists()

@@ -1,7 +1,7 @@
 """``usv-formation run``: the distributed formation (issue "distributed ROS 2 system").
 
 ``usv-formation run SCENARIO --out DIR [--set k=v ...] [--realtime] [--domain-id N]
-[--network] [--timeout-s S]``: one OS process per node over DDS, recorded to ``DIR/bag``,
+[--network] [--timeout-s S] [--heartbeat-timeout-s S] [--enclave PATH]``: one OS process per node over DDS, recorded to ``DIR/bag``,
 then analysed like ``sim`` (see ``orchestrator`` for the sequence). Exit codes: 0 done,
 1 the run failed (reason printed last), 2 bad input (nothing started), 130 interrupted.
 """
@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-_EPILOG = ("exit status: 0 done; 1 the run failed (a node died, graph not connected in time, stalled, "
+_EPILOG = ("exit status: 0 done; 1 the run failed (a node died or stopped answering, graph not connected in time, stalled, "
            "messages lost; the reason is printed last); 2 bad input (nothing started); "
            "130 interrupted by Ctrl-C/SIGTERM (nodes stopped in order, bag finished, no analysis)")
 
@@ -25,7 +25,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plan_only:
         return plan_only(scenario, Path(args.out), args.realtime)
     options = RunOptions(out=Path(args.out), realtime=args.realtime, domain_id=args.domain_id,
-                         network=args.network, timeout_s=args.timeout_s)
+                         network=args.network, timeout_s=args.timeout_s,
+                         heartbeat_timeout_s=args.heartbeat_timeout_s, enclave=args.enclave)
     result = run_scenario(scenario, options)
     t = result.timings
     if result.exit_code == 0 and "stepping_s" in t:
@@ -70,6 +71,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="discover peers on the subnet (default: localhost only)")
     p.add_argument("--timeout-s", type=float, default=60.0, metavar="S",
                    help="limit for connecting the graph and for a run without progress (default 60 s)")
+    p.add_argument("--heartbeat-timeout-s", type=float, default=3.0, metavar="S",
+                   help="a plant or controller silent on /<id>/status this long (steady clock) after time "
+                        "started is reported as not answering and the run aborts with exit 1 (default 3 s)")
+    p.add_argument("--enclave", default=None, metavar="PATH",
+                   help="SROS2 enclave for every child (--ros-args --enclave PATH; {id} and {node} are replaced "
+                        "per child, e.g. /usv_formation/{id}/{node}); needs a ROS install with DDS-Security, "
+                        "this pip Fast DDS build has none")
     p.add_argument("--plan-only", action="store_true",
                    help="only write DIR/scenario.yaml and DIR/params/<node>.yaml (plants start when matched) "
                         "and print each node's command line, for starting the nodes by hand")

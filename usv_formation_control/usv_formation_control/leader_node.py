@@ -53,6 +53,13 @@ from .step_record import StepRecord
 
 NODE_KIND = "controller"
 """DiagnosticStatus name suffix of both controllers: ``<id>/controller``."""
+HEARTBEAT_PERIOD_S = 1.0
+"""Steady-clock period [s] of the heartbeat status (issue 5): a controller that has published
+no status for this long (waiting for inputs in lockstep, or done) publishes one with
+``state: idle``, so that the orchestrator's HeartbeatMonitor can tell a healthy node that
+waits from a hung one. Analysis reads only ``state: running`` statuses, so heartbeats change
+no result."""
+IDLE = "idle"
 
 
 class ControllerNodeBase(Node):
@@ -79,6 +86,8 @@ class ControllerNodeBase(Node):
         self._last_state: dict[str, np.ndarray] = {}
         self._endpoints: list[tuple[str, Callable[[], int]]] = []
         self._outputs: list[Any] = []
+        self._last_status_wall = time.monotonic()
+        self.heartbeats = 0
 
     # --- set-up -------------------------------------------------------------------------
     def _resolve_vessel_id(self) -> str:
@@ -107,6 +116,7 @@ class ControllerNodeBase(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_timer = self.create_timer(self.config.waiting_status_period_s, self._publish_waiting,
                                                 clock=steady)
+        self._heartbeat_timer = self.create_timer(HEARTBEAT_PERIOD_S / 4, self._heartbeat, clock=steady)
 
     def _publisher(self, msg_type: type, name: str, profile) -> Any:
         pub = self.create_publisher(msg_type, name, profile)
@@ -132,8 +142,21 @@ class ControllerNodeBase(Node):
             self._waiting_timer.cancel()
             return
         values = {**self._common_values(), **self.endpoint_counts()}
+        self._last_status_wall = time.monotonic()
         self.status_pub.publish(cv.status_to_msg(None, self.vessel_id, NODE_KIND, cv.OK, "waiting for the first sample",
                                                  values, stamp_ns=0))
+
+    def _heartbeat(self) -> None:
+        """A ``state: idle`` status when none was published for HEARTBEAT_PERIOD_S (steady clock)."""
+        if self.state == "waiting" or time.monotonic() - self._last_status_wall < HEARTBEAT_PERIOD_S:
+            return  # the waiting status (or the per-step status) is the heartbeat
+        last = -1 if self.last_step is None else int(self.last_step)
+        values = {**self._common_values(), "state": IDLE, "last_step": last, "heartbeat": 1}
+        self._last_status_wall = time.monotonic()
+        self.heartbeats += 1
+        self.status_pub.publish(cv.status_to_msg(
+            None, self.vessel_id, NODE_KIND, cv.OK, f"alive, waiting for the inputs of step {last + 1}", values,
+            stamp_ns=stamp_of_step(max(last, 0), self.h)))
 
     def publish_step(self, stamp_ns: int, control, ref_source: int, compute_ms: float,
                      extra: dict[str, Any] | None = None) -> None:
@@ -150,6 +173,7 @@ class ControllerNodeBase(Node):
         if extra:
             values.update(extra)
         ok = bool(control.solver_ok)
+        self._last_status_wall = time.monotonic()
         self.status_pub.publish(cv.status_to_msg(
             None, vid, NODE_KIND, cv.OK if ok else cv.WARN,
             "running" if ok else f"solver: {control.status}", values, stamp_ns=stamp_ns))

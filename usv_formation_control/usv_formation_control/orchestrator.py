@@ -28,8 +28,19 @@ Sequence (interfaces.md, issue "distributed ROS 2 system"):
    holds the run's own numbers (domain, start-up and stepping wall time, real-time factor,
    per-process memory and CPU time).
 
-Exit codes: 0 done; 1 the run failed (a node died: its name, exit status and last log
-lines are printed; graph not connected in time; stalled; messages lost); 2 bad input
+Faults (issue 5): a child that exits is reported at once (``Popen.poll``) with its name,
+exit status and last log lines. A child that stops answering (SIGSTOP, a deadlock) is
+seen by ``watchdog.HeartbeatMonitor``: once time has started, every plant and controller
+must publish ``/<id>/status`` at least every ``heartbeat_timeout_s`` (default 3 s; the
+nodes publish on a steady-clock timer even when stalled in lockstep); a silent one is
+reported as ``not answering for X s`` with its last log lines. Either way the run aborts
+(exit 1) after stopping every node in order, so the bag is finished and readable.
+``enclave`` (``--enclave``) appends ``--enclave <path>`` to every child's ``--ros-args``
+(``{id}`` and ``{node}`` replaced per child) for users with SROS2 on a full ROS install.
+
+Exit codes: 0 done; 1 the run failed (a node died or stopped answering: its name, exit
+status or silence and last log lines are printed; graph not connected in time; stalled;
+messages lost); 2 bad input
 (nothing started); 130 interrupted (Ctrl-C / SIGTERM): the nodes are stopped in order and
 the bag is finished, no analysis.
 """
@@ -100,6 +111,12 @@ class RunOptions:
     """SIGINT -> SIGKILL grace of a controller or plant (the recorder gets 3x)."""
     progress: bool = True
     analyse: bool = True
+    heartbeat_timeout_s: float = 3.0
+    """A plant or controller without a status message for this long [s] (steady clock) after
+    time started is reported as not answering and the run aborts."""
+    enclave: str | None = None
+    """SROS2 enclave passed as ``--ros-args --enclave`` to every child; ``{id}`` and ``{node}``
+    are replaced by the child's vessel id (``run`` for the recorder) and node name."""
 
 
 @dataclass(frozen=True)
@@ -362,6 +379,11 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def enclave_path(template: str, launch: NodeLaunch) -> str:
+    """The SROS2 enclave of one child: ``{id}`` -> vessel id (``run`` for the recorder), ``{node}`` -> node name."""
+    return template.replace("{id}", launch.vessel_id or "run").replace("{node}", launch.node_name)
+
+
 def _tail(path: Path, lines: int = 15) -> str:
     try:
         text = path.read_text(errors="replace")
@@ -399,6 +421,7 @@ class Orchestrator:
         self.result = RunResult(EXIT_FAILED)
         self._hurry = False
         self._ros = None
+        self._heartbeat = None
 
     # --- processes ------------------------------------------------------------------------
     def _spawn_all(self, env: dict[str, str]) -> None:
@@ -411,6 +434,8 @@ class Orchestrator:
             log_path = self.out / "logs" / f"{n.name}.log"
             cmd = [str(exe), "--ros-args", "-r", f"__ns:={n.namespace}", "-r", f"__node:={n.node_name}",
                    "--params-file", str(self.out / "params" / f"{n.name}.yaml")]
+            if self.opt.enclave:
+                cmd += ["--enclave", enclave_path(self.opt.enclave, n)]
             death = signal.SIGTERM if n.role == "recorder" else signal.SIGKILL
             with open(log_path, "wb") as log:
                 proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -421,9 +446,43 @@ class Orchestrator:
         for c in self.children:
             code = c.proc.poll()
             if code is not None and not c.stopping:
+                tail = _tail(c.log)
+                hint = ("\n(hint: this Fast DDS build has no DDS-Security plugins)"
+                        if "secur" in tail.lower() else "")
                 raise RunError(
                     f"node {c.launch.name} ({c.launch.fqn}) died: {_describe_exit(code)}; last lines of {c.log}:\n"
-                    + _tail(c.log))
+                    + tail + hint)
+
+    def _check_heartbeats(self) -> None:
+        """A watched child silent on its status for heartbeat_timeout_s: report it (RunError)."""
+        monitor = self._heartbeat
+        if monitor is None:
+            return
+        now = time.monotonic()
+        for name in monitor.newly_stale(now):
+            c = next(c for c in self.children if c.launch.name == name)
+            if c.proc.poll() is not None:
+                continue  # an exit: _check_children reports it with its status
+            raise RunError(
+                f"node {name} ({c.launch.fqn}) not answering for {monitor.age(name, now):.1f} s "
+                f"(no {topics.status(c.launch.vessel_id)} message; hung or stopped, process {c.proc.pid} "
+                f"still exists); last lines of {c.log}:\n" + _tail(c.log))
+
+    def _start_heartbeats(self, ros) -> None:
+        """Watch every plant and controller from now on (their status names -> child names)."""
+        from .watchdog import HeartbeatMonitor
+
+        monitor = HeartbeatMonitor(self.opt.heartbeat_timeout_s)
+        now = time.monotonic()
+        by_status = {}
+        for c in self.children:
+            if c.launch.role in ("plant", "controller"):
+                kind = nc.NODE_PLANT if c.launch.role == "plant" else "controller"
+                by_status[f"{c.launch.vessel_id}/{kind}"] = c.launch.name
+                monitor.watch(c.launch.name, now)
+        ros.on_status = lambda status_name, t: (monitor.beat(by_status[status_name], t)
+                                                if status_name in by_status else None)
+        self._heartbeat = monitor
 
     def _signal(self, c: _Child, sig: int) -> None:
         c.stopping = True
@@ -519,6 +578,7 @@ class Orchestrator:
             t_start = time.monotonic()
             res.timings["startup_s"] = t_start - t0
             self.say(f"graph connected in {res.timings['startup_s']:.2f} s: time starts")
+            self._start_heartbeats(ros)
             self._run_loop(ros, t_start)
             t_done = time.monotonic()
             res.timings["stepping_s"] = t_done - t_start
@@ -579,6 +639,7 @@ class Orchestrator:
         last_done, last_change = -1, time.monotonic()
         while True:
             self._check_children()
+            self._check_heartbeats()
             ros.spin(0.05)
             done = ros.steps_done()
             now = time.monotonic()
@@ -668,6 +729,8 @@ class GraphWatcher:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.status: dict[str, dict[str, Any]] = {}
+        self.on_status: Callable[[str, float], None] | None = None
+        """Called with (status name, steady time) for every status entry (the heartbeats)."""
         self.step: dict[str, int] = {}
         self.levels: dict[str, tuple[int, str]] = {}
         sc = plan.scenario
@@ -682,6 +745,8 @@ class GraphWatcher:
         for s in msg.status:
             values = {kv.key: cv.parse_status_value(kv.value) for kv in s.values}
             self.status[s.name] = values
+            if self.on_status is not None:
+                self.on_status(s.name, time.monotonic())
             level = s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level)
             self.levels[s.name] = (level, s.message)
             if values.get("state") == "running" and "step" in values and s.name.endswith("/controller"):
@@ -799,6 +864,11 @@ def run_scenario(scenario: Scenario, options: RunOptions) -> RunResult:
             raise BadInput(f"--domain-id {options.domain_id} is outside 0..232")
         if not options.timeout_s > 0:
             raise BadInput("--timeout-s must be positive")
+        if not (options.heartbeat_timeout_s > 0 and options.heartbeat_timeout_s < float("inf")):
+            raise BadInput("--heartbeat-timeout-s must be a finite positive number of seconds")
+        if options.enclave is not None and not options.enclave.startswith("/"):
+            raise BadInput(f"--enclave {options.enclave!r} must be an absolute enclave path such as "
+                           "/usv_formation/{id}/{node}")
         for n in ("plant_node", "leader_node", "follower_node", "recorder_node"):
             pkg = "usv_plant_sim" if n == "plant_node" else "usv_formation_control"
             if find_executable(pkg, n) is None:
