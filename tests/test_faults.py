@@ -370,3 +370,26 @@ def test_malformed_scenario_exits_2_quickly_and_starts_nothing(tmp_path, runs, n
     assert elapsed <= 2.0 + startup, f"{elapsed:.2f} s (start-up {startup:.2f} s)"
     assert run.children_gone(timeout=5.0) == []
     assert not (tmp_path / "out" / "bag").exists() and not (tmp_path / "out" / "logs").exists()
+
+
+def test_controller_thrust_guard_publishes_only_finite_thrust_inside_the_limits():
+    """The last check before publishing: non-finite or malformed -> [0, 0], beyond the limits -> clamped,
+    both counted; a valid command passes with the same values (the limits come from section 5.1)."""
+    from types import SimpleNamespace
+
+    from usv_formation_control.leader_node import ControllerNodeBase
+    from usv_formation_control.scenario import LimitsSpec
+
+    logs: list[str] = []
+    stub = SimpleNamespace(config=SimpleNamespace(limits=LimitsSpec()), thrust_guarded=0,
+                           get_logger=lambda: SimpleNamespace(error=lambda m, **kw: logs.append(m)))
+
+    def guard(tau):
+        return ControllerNodeBase.guard_thrust(stub, tau).tolist()
+
+    for bad in ([math.nan, 0.0], [0.0, math.inf], [-math.inf, math.nan], [1.0, 2.0, 3.0]):
+        assert guard(bad) == [0.0, 0.0]
+    assert guard([100.0, -50.0]) == [80.0, -40.0]
+    assert guard([1e308, 1e308]) == [80.0, 40.0]
+    assert guard([12.5, -3.25]) == [12.5, -3.25] and guard([0.0, 40.0]) == [0.0, 40.0]
+    assert stub.thrust_guarded == 6 and len(logs) == 6

@@ -88,6 +88,8 @@ class ControllerNodeBase(Node):
         self._outputs: list[Any] = []
         self._last_status_wall = time.monotonic()
         self.heartbeats = 0
+        self.thrust_guarded = 0
+        """Commands replaced before publishing: non-finite -> [0, 0], beyond the limits -> clamped."""
 
     # --- set-up -------------------------------------------------------------------------
     def _resolve_vessel_id(self) -> str:
@@ -135,7 +137,29 @@ class ControllerNodeBase(Node):
         return {name: int(count()) for name, count in self._endpoints}
 
     def _common_values(self) -> dict[str, Any]:
-        return {"state": self.state, "rejected_samples": self.rejected, "skipped_steps": self.skipped_steps}
+        return {"state": self.state, "rejected_samples": self.rejected, "skipped_steps": self.skipped_steps,
+                "thrust_guarded": self.thrust_guarded}
+
+    def guard_thrust(self, tau: Any) -> np.ndarray:
+        """The last check before a thrust is published (issue 5): a non-finite or malformed
+        command becomes [0, 0], one beyond the thrust limits is clamped; both are counted
+        (``thrust_guarded``) and logged at most once a second. A valid command is returned
+        unchanged (same values), so lockstep results stay those of ``sim``."""
+        arr = np.asarray(tau, dtype=float).reshape(-1)
+        limits = self.config.limits.thrust
+        if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+            self.thrust_guarded += 1
+            self.get_logger().error(f"controller produced thrust {arr.tolist()}: publishing [0, 0] "
+                                    f"({self.thrust_guarded} guarded so far)", throttle_duration_sec=1.0)
+            return np.zeros(2)
+        if np.any(arr < limits.lower) or np.any(arr > limits.upper):
+            self.thrust_guarded += 1
+            clamped = limits.clamp(arr)
+            self.get_logger().error(f"controller produced thrust {arr.tolist()} beyond the limits: publishing "
+                                    f"{clamped.tolist()} ({self.thrust_guarded} guarded so far)",
+                                    throttle_duration_sec=1.0)
+            return clamped
+        return arr
 
     def _publish_waiting(self) -> None:
         if self.state != "waiting":
@@ -162,7 +186,7 @@ class ControllerNodeBase(Node):
                      extra: dict[str, Any] | None = None) -> None:
         """thrust (first: the plant waits for it), virtual_odom and status of one step."""
         vid = self.vessel_id
-        self.thrust_pub.publish(cv.thrust_to_wrench(None, control.tau, vid, stamp_ns=stamp_ns))
+        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(control.tau), vid, stamp_ns=stamp_ns))
         self.publish_extra(stamp_ns)
         self.virtual_pub.publish(cv.virtual_to_odometry(None, control.virtual_state, control.virtual_input, vid,
                                                         stamp_ns=stamp_ns))
