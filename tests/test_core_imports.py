@@ -13,8 +13,8 @@ CORE_MODULES = [
     "usv_formation_control.scenario", "usv_formation_control.simulator", "usv_formation_control.metrics",
     "usv_formation_control.timeseries", "usv_formation_control.step_record", "usv_formation_control.figures",
     "usv_formation_control.compare", "usv_formation_control.report", "usv_formation_control.cli",
-    "usv_formation_control.bag.reader", "usv_formation_control.watchdog", "usv_formation_control.degraded_modes",
-    "usv_formation_control.sample_filter", "usv_formation_control.mpc_fallback",
+    "usv_formation_control.bag.reader", "usv_plant_sim.watchdog", "usv_formation_control.degraded_modes",
+    "usv_plant_sim.sample_filter", "usv_formation_control.mpc_fallback",
 ]
 
 

@@ -36,9 +36,9 @@ from usv_formation_control.degraded_modes import (
     HOLD, LEADER_LOST, OK, OWN_ODOM_STALE, STATES, STOPPED, TRACK, ZERO_THRUST, DegradedModes)
 from usv_formation_control.mpc_fallback import MODE_MPC, MODE_SHIFTED, MODE_STOP, FallbackConfig, MPCFallback
 from usv_formation_control.reference import ReferencePoint
-from usv_formation_control.sample_filter import SampleFilter, ThrustFilter
+from usv_plant_sim.sample_filter import SampleFilter, ThrustFilter
 from usv_formation_control.scenario import ScenarioError, parse_scenario_text
-from usv_formation_control.watchdog import CMD_LOST, CommandWatchdog
+from usv_plant_sim.watchdog import CMD_LOST, CommandWatchdog
 from usv_formation_msgs_py import validation as v
 from usv_plant_sim.plant import ThrustLimits
 from usv_plant_sim.vessel_model import VesselParams

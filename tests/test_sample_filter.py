@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from usv_formation_control.sample_filter import (
+from usv_plant_sim.sample_filter import (
     FilterConfigError, LogLimiter, OdometryFilterConfig, ReferenceFilter, ReferenceFilterConfig, SampleFilter,
     ThrustFilter)
 from usv_plant_sim.plant import ThrustLimits

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from usv_formation_control.watchdog import (
+from usv_plant_sim.watchdog import (
     CMD_LOST, OK, WAITING, CommandWatchdog, HeartbeatMonitor, WatchdogConfigError)
 
 

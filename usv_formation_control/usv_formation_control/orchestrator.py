@@ -470,7 +470,7 @@ class Orchestrator:
 
     def _start_heartbeats(self, ros) -> None:
         """Watch every plant and controller from now on (their status names -> child names)."""
-        from .watchdog import HeartbeatMonitor
+        from usv_plant_sim.watchdog import HeartbeatMonitor
 
         monitor = HeartbeatMonitor(self.opt.heartbeat_timeout_s)
         now = time.monotonic()

@@ -62,8 +62,8 @@ from usv_formation_msgs_py import conversions, qos, services, topics, validation
 from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params
 
 from usv_formation_msgs_py.frames import time_to_ns
-from usv_formation_control.sample_filter import ThrustFilter
-from usv_formation_control.watchdog import CMD_LOST, CommandWatchdog
+from usv_plant_sim.sample_filter import ThrustFilter
+from usv_plant_sim.watchdog import CMD_LOST, CommandWatchdog
 
 from .plant_config import PlantNodeConfig
 

@@ -65,9 +65,10 @@ import numpy as np
 from usv_formation_msgs_py.validation import (
     UNIT_QUATERNION_TOL, check_finite, check_max_jump, check_max_speed, check_stamp_increasing,
     check_unit_quaternion)
-from usv_plant_sim.plant import ThrustLimits
+from .plant import ThrustLimits
 
-from .reference import FRAME_SIZE
+FRAME_SIZE = 9
+"""Entries of a formation frame [x, y, psi, x', y', psi', x'', y'', psi''] (reference.FRAME_SIZE)."""
 
 ODOMETRY_REASONS = ("shape", "non_finite", "range", "quaternion", "stamp", "speed", "yaw_rate", "jump")
 THRUST_REASONS = ("shape", "non_finite", "limits", "stamp")
