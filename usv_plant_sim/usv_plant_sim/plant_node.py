@@ -89,6 +89,10 @@ def _declare_float(node: Node, name: str, default: float, description: str) -> f
     return float(value)
 
 
+MAX_CATCH_UP = 25
+"""Most realtime steps taken in one late timer callback (5 s at h = 0.2 s)."""
+
+
 class PlantNode(Node):
     """One vessel's plant; several can share one executor (in-process tests)."""
 
@@ -188,6 +192,7 @@ class PlantNode(Node):
         self.watchdog.feed(now, np.zeros(2))  # silence counts from the start
         self._publish_sample()
         if self.config.mode == "realtime" and self.state == "running":
+            self._realtime_epoch = now
             self._step_timer = self.create_timer(self.config.control_period_s, self._realtime_step,
                                                  clock=self._steady)
         return True
@@ -273,8 +278,18 @@ class PlantNode(Node):
     def _realtime_step(self) -> None:
         if self.state != "running":
             return
-        # Silence is measured from the last valid command, or from the start before the first one.
-        self._step(self._watchdog_tau(time.monotonic()))
+        # Physics does not wait: step k happens at epoch + k h on the steady clock (shared
+        # by every process of the machine), so a timer callback that comes late (a loaded
+        # CPU) is caught up with several steps instead of letting this plant's time fall
+        # behind the others', which would leave followers waiting for it (stamps must
+        # agree across vessels). At most MAX_CATCH_UP steps per callback.
+        now = time.monotonic()
+        due = int((now - self._realtime_epoch) / self.config.control_period_s)
+        for _ in range(max(1, min(due - self.plant.k, MAX_CATCH_UP))):
+            if self.state != "running":
+                break
+            # Silence is measured from the last valid command, or from the start before the first one.
+            self._step(self._watchdog_tau(now))
 
     def _watchdog_tau(self, now: float) -> np.ndarray:
         """The watchdog's thrust at ``now``; logs one warning per loss and one line per recovery."""
