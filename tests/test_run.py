@@ -23,6 +23,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import process_markers
 import pytest
 
 from usv_formation_control import cli
@@ -38,20 +39,7 @@ MARKER = "USV_FORMATION_TEST_MARKER"
 
 
 def marker_pids(marker: str) -> list[int]:
-    """Live processes whose environment holds MARKER=marker (children inherit it)."""
-    needle = f"{MARKER}={marker}".encode()
-    pids = []
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            env = Path(f"/proc/{entry}/environ").read_bytes().split(b"\0")
-            state = Path(f"/proc/{entry}/stat").read_bytes().rsplit(b")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if needle in env and state != b"Z":
-            pids.append(int(entry))
-    return pids
+    return process_markers.marker_pids(MARKER, marker)
 
 
 class Run:
