@@ -16,6 +16,8 @@ With smoothing off, followers use the actual leader from the start (eq. 5).
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +25,7 @@ import numpy as np
 from usv_plant_sim.vessel_model import VesselParams, rotation, virtual_dynamics, wrap_angle
 
 from .dual_mpc import ControlOutput, DualMPC, DualMPCConfig
-from .reference import Curve, ReferencePoint, curve_reference, curve_yaw_acceleration
+from .reference import Curve, ReferencePoint, curve_yaw_acceleration, reference_from_derivatives
 from .tracking_differentiator import TrackingDifferentiator, TrackingDifferentiatorConfig
 
 SOURCE_VIRTUAL_LEADER = 0
@@ -89,15 +91,17 @@ class LeaderController:
         accelerations. Thrust-driven accelerations are too rough to feed forward: a
         20 N m step of tau_r is 7 rad/s^2 of yaw acceleration on a 2.76 kg m^2 hull,
         which the offset L_j turns into tens of m/s^2 of follower reference."""
-        rot = rotation(state[2])
-        vel = rot @ state[3:5]
-        _, dp, ddp, dddp = self.curve.derivatives(self.k * self.h)
+        x, y, psi, u, v, r = (float(e) for e in state)
+        c, s = math.cos(psi), math.sin(psi)
+        _, dp, ddp, dddp = self._derivatives
         r_dot = curve_yaw_acceleration(dp, ddp, dddp)
-        return np.array([state[0], state[1], state[2], vel[0], vel[1], state[5], ddp[0], ddp[1], r_dot])
+        return np.array([x, y, psi, c * u - s * v, s * u + c * v, r, ddp[0], ddp[1], r_dot])
 
     def step(self, state: np.ndarray) -> LeaderOutput:
         t = self.k * self.h
-        ref = curve_reference(self.params, self.curve, t, self._psi_prev)
+        self._derivatives = self.curve.derivatives(t)  # once per step: reference and frame
+        ref = reference_from_derivatives(self.params, *self._derivatives, previous_psi=self._psi_prev)
+
         self._psi_prev = float(ref.state[2])
         control = self.mpc.step(state, ref)
         if self.source == SOURCE_VIRTUAL_LEADER and control.mode == 1:
