@@ -45,7 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 from usv_formation_msgs_py import conversions as cv
 from usv_formation_msgs_py import qos, topics, validation
 from usv_formation_msgs_py.frames import step_of
-from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, dataclass_to_params_yaml
+from usv_formation_msgs_py.parameters import ParameterError, dataclass_to_params_yaml, declare_dataclass, resolve_vessel_id
 
 from .leader import SOURCE_NAMES
 from .node_config import LeaderNodeConfig, NodeConfigError, stamp_of_step
@@ -75,7 +75,7 @@ class ControllerNodeBase(Node):
         except NodeConfigError as exc:  # a cross-field check of the config (names the parameter)
             raise ParameterError(str(exc)) from None
         # A dry run only shows the parameters: it needs no vessel id.
-        self.vessel_id = self.config.vessel_id if self.config.dry_run else self._resolve_vessel_id()
+        self.vessel_id = self.config.vessel_id if self.config.dry_run else resolve_vessel_id(self, self.config.vessel_id)
         self.h = self.config.control_period_s
         self.state = "waiting"
         self.steps_done = 0
@@ -92,21 +92,6 @@ class ControllerNodeBase(Node):
         """Commands replaced before publishing: non-finite -> [0, 0], beyond the limits -> clamped."""
 
     # --- set-up -------------------------------------------------------------------------
-    def _resolve_vessel_id(self) -> str:
-        ns_last = self.get_namespace().rstrip("/").rsplit("/", 1)[-1]
-        vid = self.config.vessel_id
-        if not vid:
-            try:
-                return topics.check_vessel_id(ns_last)
-            except ValueError:
-                raise ParameterError(
-                    f"parameter 'vessel_id' is empty and the namespace {self.get_namespace()!r} is not a "
-                    "vessel id: pass -p vessel_id:=<id> or -r __ns:=/<id>") from None
-        if vid != ns_last:
-            self.get_logger().warning(
-                f"vessel_id {vid!r} differs from the namespace {self.get_namespace()!r}: topics and frames disagree")
-        return vid
-
     def dry_run_text(self) -> str:
         """The parameters as a ``--params-file`` (printed by ``dry_run``)."""
         return dataclass_to_params_yaml({self.get_fully_qualified_name(): self.config})

@@ -352,3 +352,24 @@ def declare_dataclass(node, cls: type, prefix: str = "", *, reject_unknown: bool
 def format_params(instance: Any) -> str:
     """The instance as params-file YAML body, for logging what a node runs with."""
     return yaml.safe_dump(dataclass_to_params(instance), sort_keys=False, default_flow_style=None)
+
+
+def resolve_vessel_id(node, configured: str) -> str:
+    """A node's vessel id: the ``vessel_id`` parameter, or, when empty, the last part of
+    its namespace (``-r __ns:=/usv1``). Warns when both are given and disagree; raises
+    ``ParameterError`` when neither names a vessel."""
+    from . import topics
+
+    namespace = node.get_namespace()
+    ns_last = namespace.rstrip("/").rsplit("/", 1)[-1]
+    if not configured:
+        try:
+            return topics.check_vessel_id(ns_last)
+        except ValueError:
+            raise ParameterError(
+                f"parameter 'vessel_id' is empty and the namespace {namespace!r} is not a "
+                "vessel id: pass -p vessel_id:=<id> or -r __ns:=/<id>") from None
+    if configured != ns_last:
+        node.get_logger().warning(
+            f"vessel_id {configured!r} differs from the namespace {namespace!r}: topics and frames disagree")
+    return configured

@@ -59,7 +59,7 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from usv_formation_msgs_py import conversions, qos, services, topics, validation
-from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params
+from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params, resolve_vessel_id
 
 from usv_formation_msgs_py.frames import time_to_ns
 from usv_plant_sim.sample_filter import ThrustFilter
@@ -107,7 +107,7 @@ class PlantNode(Node):
         if self.lockstep_timeout_s == 0:
             raise ParameterError("parameter 'lockstep_timeout_s' must be > 0 [s]")
         self.config: PlantNodeConfig = declare_dataclass(self, PlantNodeConfig)
-        self.vessel_id = self._resolve_vessel_id()
+        self.vessel_id = resolve_vessel_id(self, self.config.vessel_id)
         if self.config.dry_run:
             self.get_logger().info(
                 f"dry run of {self.get_fully_qualified_name()} (vessel {self.vessel_id}), parameters:\n"
@@ -158,21 +158,6 @@ class PlantNode(Node):
         self._publish_status(force=True)
 
     # --- set-up helpers -------------------------------------------------------------------
-    def _resolve_vessel_id(self) -> str:
-        ns_last = self.get_namespace().rstrip("/").rsplit("/", 1)[-1]
-        vid = self.config.vessel_id
-        if not vid:
-            try:
-                return topics.check_vessel_id(ns_last)
-            except ValueError:
-                raise ParameterError(
-                    f"parameter 'vessel_id' is empty and the namespace {self.get_namespace()!r} is not a "
-                    "vessel id: pass -p vessel_id:=<id> or -r __ns:=/<id>") from None
-        if vid != ns_last:
-            self.get_logger().warning(
-                f"vessel_id {vid!r} differs from the namespace {self.get_namespace()!r}: topics and frames disagree")
-        return vid
-
     # --- start ----------------------------------------------------------------------------
     def graph_ready(self) -> bool:
         """odom has the expected matched subscriptions and thrust a matched publisher."""
