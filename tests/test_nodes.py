@@ -203,7 +203,7 @@ def test_in_process_formation_equals_the_simulator(ros):
             for name in ("mode", "ref_source", "virt_x", "virt_y", "virt_psi", "track_x", "track_y", "dhat_u",
                          "dhat_r", "iters", "solver_ok"):
                 assert getattr(rec, name) == table.columns[name][i], (v.id, k, name)
-    assert all(f.rejected == 0 and f.skipped_steps == 0 for f in followers)
+    assert all(f.loop.rejected == 0 and f.loop.skipped_steps == 0 for f in followers)
 
 
 class Driver(Node):
@@ -259,7 +259,7 @@ def test_follower_waits_for_all_inputs_in_any_order_and_rejects_bad_samples(ros)
     driver.odom["usv2"].publish(odom("usv2", 0))
     driver.ref.publish(cv.reference_to_msg(None, frames[0][0], frames[0][1], stamp_ns=0))
     driver.odom["usv1"].publish(odom("usv1", 0))
-    spin_until(lambda: node.rejected == 3, 10, "three rejected samples")
+    spin_until(lambda: node.loop.rejected == 3, 10, "three rejected samples")
     assert node.steps_done == 0 and not driver.thrust
     # Other sources' step 1 arrives before step 0 is complete (each source stays in order).
     driver.ref.publish(cv.reference_to_msg(None, frames[1][0], frames[1][1], stamp_ns=time_to_ns(h)))
@@ -272,7 +272,7 @@ def test_follower_waits_for_all_inputs_in_any_order_and_rejects_bad_samples(ros)
     assert [s for s, _ in driver.thrust] == [0, time_to_ns(h)]
     for (_, tau), exp in zip(driver.thrust, expected):
         assert tau.tolist() == exp.tolist()
-    assert node.rejected == 3 and node.skipped_steps == 0
+    assert node.loop.rejected == 3 and node.loop.skipped_steps == 0
 
 
 # --- console scripts ---------------------------------------------------------------------------
@@ -294,7 +294,7 @@ def test_console_scripts_reject_bad_parameters_and_dry_run(tmp_path):
         "cross-field": ("follower_node", ["-p", "neighbours:=['usv0','usv2']", "-p", "leader_id:=usv9"],
                         ["neighbours", "usv9"]),
         "typo": ("leader_node", ["-p", "controller.horizn.control:=3"], ["did you mean"]),
-        "type": ("leader_node", ["-p", "max_speed:=3"], ["max_speed", "decimal point"]),
+        "type": ("leader_node", ["-p", "input_timeout_s:=3"], ["input_timeout_s", "decimal point"]),
     }
     procs = {}
     for name, (exe, args, _) in cases.items():

@@ -258,22 +258,8 @@ class DualMPC:
         self.params = params
         self.config = config
         self.h = config.horizon.period
-        state0 = np.asarray(state0, dtype=float)
-        # Virtual USV starts on the real vessel (section 3.1, step 1).
-        self.virtual = state0[[0, 1, 2, 4]].copy()
-        self.virtual_input = state0[[3, 5]].copy()
-        self._virtual_input_prev = self.virtual_input.copy()
-        self.mode = 0 if config.use_virtual_usv else 1
-        # Controller 1 refreshes its terminal weight between controller 2's refreshes.
-        self.controller1 = _MPCStage(NX_VIRTUAL, config.horizon, config.qp_solver, terminal_phase=2)
-        self.controller2 = _MPCStage(NX, config.horizon, config.qp_solver)
-        self.observer = DisturbanceObserver(params, config.observer)
-        self.u_mpc = np.zeros(NU)
-        self.tau_applied = np.zeros(NU)
-        self.k = 0
-        self.failures = 0
-        self.fallback = MPCFallback(FallbackConfig.from_controller(config, config.budget_fraction))
         self.virtual_needed = True
+        self.reset(state0)
         # Per-step constants of the configuration, as the arrays the MPC stages take.
         v, dyn = config.virtual, config.dynamic
         self._q1, self._r1 = np.asarray(v.q), np.diag(v.r)
@@ -282,6 +268,28 @@ class DualMPC:
         self._du_bounds = (-self._du_max, self._du_max)
         self._virtual_du = (np.array([-v.du_max, -v.dr_max]), np.array([v.du_max, v.dr_max]))
         self._no_compensation = np.zeros(NU)
+
+    def reset(self, state0: np.ndarray) -> None:
+        """Start afresh from the measured ``state0`` [x, y, psi, u, v, r]: the virtual USV on
+        the vessel (section 3.1, step 1), mode 0, no warm start, plan, observer estimate or
+        previous command. The constructor's start, and what a node does after a
+        simulation-time jump or when it joins a run late (a respawn), so that nothing
+        computed for another timeline leaks into this one. ``virtual_needed`` is kept."""
+        config = self.config
+        state0 = np.asarray(state0, dtype=float)
+        self.virtual = state0[[0, 1, 2, 4]].copy()
+        self.virtual_input = state0[[3, 5]].copy()
+        self._virtual_input_prev = self.virtual_input.copy()
+        self.mode = 0 if config.use_virtual_usv else 1
+        # Controller 1 refreshes its terminal weight between controller 2's refreshes.
+        self.controller1 = _MPCStage(NX_VIRTUAL, config.horizon, config.qp_solver, terminal_phase=2)
+        self.controller2 = _MPCStage(NX, config.horizon, config.qp_solver)
+        self.observer = DisturbanceObserver(self.params, config.observer)
+        self.u_mpc = np.zeros(NU)
+        self.tau_applied = np.zeros(NU)
+        self.k = 0
+        self.failures = 0
+        self.fallback = MPCFallback(FallbackConfig.from_controller(config, config.budget_fraction))
 
     # -- controller 1 ------------------------------------------------------------------
     def followable_yaw_rate(self, u: float) -> float:

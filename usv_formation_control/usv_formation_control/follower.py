@@ -40,8 +40,21 @@ class FollowerController:
         self.mpc.virtual_needed = False
         self._psi_prev: float | None = float(state0[2])
 
+    def reset(self, state: np.ndarray) -> None:
+        """Start afresh from the measured ``state`` (``DualMPC.reset``): after a
+        simulation-time jump, or when the node joins a run late."""
+        self.mpc.reset(state)
+        self.avoidance = CollisionAvoidance(self.avoidance.config)
+        self._psi_prev = float(np.asarray(state, dtype=float)[2])
+
     def step(self, state: np.ndarray, frame: np.ndarray, neighbours: list[np.ndarray]) -> FollowerOutput:
+        """One step on the leader's frame [x, y, psi, x', y', psi', x'', y'', psi''] at t_k."""
         ref = follower_reference(self.params, frame, self.offset, self._psi_prev)
+        return self.step_reference(state, ref, neighbours)
+
+    def step_reference(self, state: np.ndarray, ref: ReferencePoint, neighbours: list[np.ndarray]) -> FollowerOutput:
+        """One step on a given reference: the formation's (``step``) or a degraded mode's
+        hold reference (``degraded_modes``); collision avoidance stays on either way."""
         self._psi_prev = float(ref.state[2])
         offset = self.avoidance.step(state, neighbours)
         control = self.mpc.step(state, ref, target_offset=offset if self.avoidance.active else None)

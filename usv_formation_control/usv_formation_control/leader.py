@@ -63,13 +63,22 @@ class LeaderController:
         self.formation = formation
         self.mpc = DualMPC(params, config, state0)
         self.h = config.horizon.period
-        self.td = TrackingDifferentiator(formation.differentiator, phi0=float(state0[2]))
-        use_virtual = formation.smoothing and config.use_virtual_usv
+        self.reset(state0, 0)
+
+    def reset(self, state0: np.ndarray, k: int) -> None:
+        """Start afresh at step ``k`` from the measured ``state0``: the virtual USV and the
+        tracking differentiator on the vessel, the followers' frame back on the virtual
+        leader (eq. 32), so that a leader that joins late (a respawn) or whose time jumped
+        rejoins its curve as at t = 0 (section 3.1, step 1)."""
+        state0 = np.asarray(state0, dtype=float)
+        self.mpc.reset(state0)
+        self.td = TrackingDifferentiator(self.formation.differentiator, phi0=float(state0[2]))
+        use_virtual = self.formation.smoothing and self.mpc.config.use_virtual_usv
         self.source = SOURCE_VIRTUAL_LEADER if use_virtual else SOURCE_LEADER
         # The virtual leader is the followers' frame until eq. 34; after that, as after the
         # leader's own eq. 33 switch, controller 1 is not needed (dual_mpc.virtual_needed).
         self.mpc.virtual_needed = use_virtual
-        self.k = 0
+        self.k = int(k)
         self._psi_prev: float | None = float(state0[2])
 
     def _virtual_frame(self, control: ControlOutput) -> np.ndarray:

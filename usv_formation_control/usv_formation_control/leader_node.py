@@ -11,7 +11,8 @@ Graph (interfaces.md; own names relative, so ``-r __ns:=/<id>`` places them):
   (trajectory_msgs/MultiDOFJointTrajectory, the frame of eq. 32 / 34; its heading travels
   as a quaternion, which the in-process simulator reproduces), ``virtual_odom`` (nav_msgs/Odometry, the virtual USV of eq. 7) and
   ``status`` (diagnostic_msgs/DiagnosticArray ``<id>/controller``: the ``StepRecord``
-  key-values plus ``state``, ``step``, ``compute_ms``, ``rejected_samples``, ...).
+  key-values plus ``state``, ``step``, ``compute_ms``, ``degraded``, ``rejected_samples``,
+  ...; see ``controller_loop``).
 - Before its first sample it publishes a ``waiting`` status every
   ``waiting_status_period_s`` (wall) with the matched counts of each endpoint
   (``pub.<topic>`` = matched subscriptions of a publisher, ``sub.<topic>`` = matched
@@ -19,9 +20,12 @@ Graph (interfaces.md; own names relative, so ``-r __ns:=/<id>`` places them):
   graph is matched.
 
 Time comes only from the samples' stamps: step k is computed when the sample stamped
-t_k = k h arrives, so lockstep results do not depend on message timing. Each sample is
-validated (finite, unit quaternion, increasing stamp on the control grid, speed and jump
-bounds); a bad one is rejected, logged and counted (``rejected_samples``).
+t_k = k h arrives, so lockstep results do not depend on message timing. What is computed,
+and with which inputs, is decided by ``controller_loop.LeaderLoop`` (ROS-free): every
+sample goes through the odometry filter (a rejected one is counted and refreshes
+nothing), a stale own odometry gives zero thrust (``degraded: OWN_ODOM_STALE``), a leader
+that joins late or sees simulation time jump restarts from the measured state. A step
+without an MPC output publishes thrust and a ``state: degraded`` status only.
 
 Parameters: the fields of ``node_config.LeaderNodeConfig`` (declared with descriptors);
 a wrong one ends the node with exit code 2 and a message naming it and its allowed range.
@@ -43,10 +47,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from usv_formation_msgs_py import conversions as cv
-from usv_formation_msgs_py import qos, topics, validation
-from usv_formation_msgs_py.frames import step_of
+from usv_formation_msgs_py import qos, topics
 from usv_formation_msgs_py.parameters import ParameterError, dataclass_to_params_yaml, declare_dataclass, resolve_vessel_id
 
+from .controller_loop import LeaderLoop, StepCommand
 from .leader import SOURCE_NAMES
 from .node_config import LeaderNodeConfig, NodeConfigError, stamp_of_step
 from .step_record import StepRecord
@@ -60,11 +64,26 @@ no status for this long (waiting for inputs in lockstep, or done) publishes one 
 waits from a hung one. Analysis reads only ``state: running`` statuses, so heartbeats change
 no result."""
 IDLE = "idle"
+DEGRADED = "degraded"
+"""``state`` of a step status without an MPC output (zero thrust or the last command held)."""
+LOCKSTEP_TIMER_S = 0.1
+"""Steady period [s] of the supervision timer in lockstep (input timeouts are seconds)."""
+
+
+def supervision_period(config: LeaderNodeConfig) -> float:
+    """Steady period [s] of ``on_timer``: a quarter of the shortest wait it enforces."""
+    if config.mode == "lockstep":
+        return LOCKSTEP_TIMER_S
+    waits = [config.control_period_s, config.degraded.odom_timeout_s]
+    if config.realtime_input_wait_s > 0:
+        waits.append(config.realtime_input_wait_s)
+    return max(0.002, min(waits) / 4)
 
 
 class ControllerNodeBase(Node):
     """What the leader and follower nodes share: parameters, vessel id, the per-step
-    outputs, input checks and the waiting status. Subclasses create their subscriptions."""
+    outputs, the supervision timer and the waiting status. Subclasses create ``self.loop``
+    (``controller_loop``) and their subscriptions."""
 
     config_class: type = LeaderNodeConfig
 
@@ -72,24 +91,29 @@ class ControllerNodeBase(Node):
         super().__init__(node_name, **kwargs)
         try:
             self.config = declare_dataclass(self, self.config_class)
-        except NodeConfigError as exc:  # a cross-field check of the config (names the parameter)
+        except (NodeConfigError, ValueError) as exc:  # a cross-field check of a config (names the field)
             raise ParameterError(str(exc)) from None
         # A dry run only shows the parameters: it needs no vessel id.
         self.vessel_id = self.config.vessel_id if self.config.dry_run else resolve_vessel_id(self, self.config.vessel_id)
         self.h = self.config.control_period_s
         self.state = "waiting"
         self.steps_done = 0
-        self.rejected = 0
-        self.skipped_steps = 0
+        self.malformed = 0
+        """Messages that could not be decoded at all (counted in ``rejected_samples``)."""
         self.last_step: int | None = None
-        self._last_stamp: dict[str, int] = {}
-        self._last_state: dict[str, np.ndarray] = {}
+        self.loop: Any = None
         self._endpoints: list[tuple[str, Callable[[], int]]] = []
         self._outputs: list[Any] = []
         self._last_status_wall = time.monotonic()
         self.heartbeats = 0
         self.thrust_guarded = 0
         """Commands replaced before publishing: non-finite -> [0, 0], beyond the limits -> clamped."""
+
+    def build_controller(self) -> Any:
+        try:
+            return self.config.build_controller(self.vessel_id)
+        except (NodeConfigError, ValueError) as exc:
+            raise ParameterError(f"inconsistent parameters: {exc}") from None
 
     # --- set-up -------------------------------------------------------------------------
     def dry_run_text(self) -> str:
@@ -104,6 +128,7 @@ class ControllerNodeBase(Node):
         self._waiting_timer = self.create_timer(self.config.waiting_status_period_s, self._publish_waiting,
                                                 clock=steady)
         self._heartbeat_timer = self.create_timer(HEARTBEAT_PERIOD_S / 4, self._heartbeat, clock=steady)
+        self._supervision_timer = self.create_timer(supervision_period(self.config), self._supervise, clock=steady)
 
     def _publisher(self, msg_type: type, name: str, profile) -> Any:
         pub = self.create_publisher(msg_type, name, profile)
@@ -122,8 +147,12 @@ class ControllerNodeBase(Node):
         return {name: int(count()) for name, count in self._endpoints}
 
     def _common_values(self) -> dict[str, Any]:
-        return {"state": self.state, "rejected_samples": self.rejected, "skipped_steps": self.skipped_steps,
-                "thrust_guarded": self.thrust_guarded}
+        values = {"state": self.state, "thrust_guarded": self.thrust_guarded}
+        values.update(self.loop.status_values())
+        if self.malformed:
+            values["rejected_samples"] += self.malformed
+            values["malformed_messages"] = self.malformed
+        return values
 
     def guard_thrust(self, tau: Any) -> np.ndarray:
         """The last check before a thrust is published (issue 5): a non-finite or malformed
@@ -167,64 +196,74 @@ class ControllerNodeBase(Node):
             None, self.vessel_id, NODE_KIND, cv.OK, f"alive, waiting for the inputs of step {last + 1}", values,
             stamp_ns=stamp_of_step(max(last, 0), self.h)))
 
-    def publish_step(self, stamp_ns: int, control, ref_source: int, compute_ms: float,
-                     extra: dict[str, Any] | None = None) -> None:
+    def _supervise(self) -> None:
+        self.publish_commands(self.loop.on_timer(time.monotonic()))
+
+    def publish_commands(self, commands: list[StepCommand]) -> None:
+        for cmd in commands:
+            if cmd.changed:
+                log = self.get_logger()
+                (log.info if cmd.mode == "OK" else log.warning)(
+                    f"step {cmd.k}: {cmd.mode}" + (f" ({cmd.reason})" if cmd.reason else ""))
+            if cmd.output is None:
+                self.publish_degraded(cmd)
+            else:
+                self.publish_step(cmd)
+            self.steps_done += 1
+            self.last_step = cmd.k
+
+    def publish_degraded(self, cmd: StepCommand) -> None:
+        """thrust and a ``state: degraded`` status of a step without an MPC output."""
+        self.mark_running()
+        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(cmd.tau), self.vessel_id,
+                                                    stamp_ns=cmd.stamp_ns))
+        values = {**self._common_values(), "state": DEGRADED, "step": cmd.k, "action": cmd.action,
+                  "tau_u": float(cmd.tau[0]), "tau_r": float(cmd.tau[1])}
+        self._last_status_wall = time.monotonic()
+        self.status_pub.publish(cv.status_to_msg(None, self.vessel_id, NODE_KIND, cv.WARN,
+                                                 f"{cmd.mode}: {cmd.reason}", values, stamp_ns=cmd.stamp_ns))
+
+    def publish_step(self, cmd: StepCommand) -> None:
         """thrust (first: the plant waits for it), virtual_odom and status of one step."""
-        vid = self.vessel_id
-        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(control.tau), vid, stamp_ns=stamp_ns))
-        self.publish_extra(stamp_ns)
+        self.mark_running()
+        vid, stamp_ns, control = self.vessel_id, cmd.stamp_ns, cmd.output.control
+        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(cmd.tau), vid, stamp_ns=stamp_ns))
+        self.publish_extra(cmd)
         self.virtual_pub.publish(cv.virtual_to_odometry(None, control.virtual_state, control.virtual_input, vid,
                                                         stamp_ns=stamp_ns))
-        values: dict[str, Any] = dict(StepRecord.from_output(control, ref_source).as_status_values())
+        values: dict[str, Any] = dict(StepRecord.from_output(control, cmd.source).as_status_values())
         values.update(self._common_values())
-        values.update({"step": step_of(stamp_ns, self.h), "compute_ms": float(compute_ms),
-                       "solver_status": str(control.status)})
-        if extra:
-            values.update(extra)
-        ok = bool(control.solver_ok)
+        values.update({"step": cmd.k, "compute_ms": float(cmd.compute_ms), "solver_status": str(control.status)})
+        values.update(self.step_values(cmd))
+        ok = bool(control.solver_ok) and cmd.mode == "OK"
+        message = "running" if ok else (f"solver: {control.status}" if not control.solver_ok
+                                        else f"{cmd.mode}: {cmd.reason}")
         self._last_status_wall = time.monotonic()
-        self.status_pub.publish(cv.status_to_msg(
-            None, vid, NODE_KIND, cv.OK if ok else cv.WARN,
-            "running" if ok else f"solver: {control.status}", values, stamp_ns=stamp_ns))
+        self.status_pub.publish(cv.status_to_msg(None, vid, NODE_KIND, cv.OK if ok else cv.WARN, message, values,
+                                                 stamp_ns=stamp_ns))
 
-    def publish_extra(self, stamp_ns: int) -> None:
+    def step_values(self, cmd: StepCommand) -> dict[str, Any]:
+        """Per-step status values of the subclass."""
+        return {}
+
+    def publish_extra(self, cmd: StepCommand) -> None:
         """Hook for outputs between thrust and virtual_odom (the leader's reference)."""
-
-    # --- input checks -------------------------------------------------------------------
-    def reject(self, source: str, reason: str) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"rejected sample from {source}: {reason} ({self.rejected} so far)",
-                                  throttle_duration_sec=1.0)
-
-    def check_stamp(self, source: str, stamp_ns: int) -> str | None:
-        """Strictly increasing per source and on the control grid t_k = k h."""
-        reason = validation.check_stamp_increasing(stamp_ns, self._last_stamp.get(source))
-        if reason is not None:
-            return reason
-        if stamp_ns != stamp_of_step(step_of(stamp_ns, self.h), self.h):
-            return f"stamp {stamp_ns} ns is not on the control grid k * {self.h} s"
-        return None
-
-    def check_odometry(self, source: str, msg) -> tuple[int, np.ndarray] | None:
-        """Decoded (stamp, state) of an odometry sample, or None after rejecting it."""
-        stamp_ns, state = cv.odometry_to_state(msg)
-        cfg = self.config
-        reason = validation.check_state_sample(
-            stamp_ns, state, cv.odometry_quaternion(msg), previous_ns=None,
-            previous_state=self._last_state.get(source),
-            max_speed=cfg.max_speed or None, max_jump=cfg.max_jump or None) or self.check_stamp(source, stamp_ns)
-        if reason is not None:
-            self.reject(source, reason)
-            return None
-        self._last_stamp[source] = stamp_ns
-        self._last_state[source] = state
-        return stamp_ns, state
 
     def mark_running(self) -> None:
         if self.state == "waiting":
             self.state = "running"
             self._waiting_timer.cancel()
             self.get_logger().info("first sample: running")
+
+    def decode_odometry(self, msg) -> tuple[int, np.ndarray, tuple[float, ...]] | None:
+        """(stamp, state, quaternion) of an odometry message, None (counted) if undecodable."""
+        try:
+            stamp_ns, state = cv.odometry_to_state(msg)
+            return stamp_ns, state, cv.odometry_quaternion(msg)
+        except (cv.MessageFormatError, ValueError, TypeError, OverflowError) as exc:
+            self.malformed += 1
+            self.get_logger().warning(f"undecodable odometry: {exc}", throttle_duration_sec=1.0)
+            return None
 
     def flush(self, timeout_s: float = 2.0) -> None:
         """Wait until every subscriber acknowledged what was published (bounded), so that
@@ -249,40 +288,24 @@ class LeaderNode(ControllerNodeBase):
         super().__init__(node_name, **kwargs)
         if self.config.dry_run:
             return
-        try:
-            self.controller = self.config.build_controller(self.vessel_id)
-        except (NodeConfigError, ValueError) as exc:
-            raise ParameterError(f"inconsistent parameters: {exc}") from None
+        self.controller = self.build_controller()
+        self.loop = LeaderLoop(self.config, self.vessel_id, self.controller)
         self._create_outputs()
         self.reference_pub = self._publisher(cv.MultiDOFJointTrajectory, topics.FORMATION_REFERENCE, qos.DATA)
         self.odom_sub = self._subscription(cv.Odometry, topics.ODOM_RELATIVE, self._on_odom, qos.DATA)
-        self._out = None
         self.get_logger().info(
             f"leader {self.vessel_id}: h = {self.h} s, path {self.config.path.type}, "
-            f"solver {self.config.controller.qp_solver}")
+            f"solver {self.config.controller.qp_solver}, {self.config.mode}")
 
     def _on_odom(self, msg) -> None:
-        sample = self.check_odometry("odom", msg)
-        if sample is None:
-            return
-        stamp_ns, state = sample
-        k = step_of(stamp_ns, self.h)
-        if k > self.controller.k:
-            # A sample went missing (realtime): evaluate the reference at the sample's time.
-            self.skipped_steps += k - self.controller.k
-            self.get_logger().warning(f"samples {self.controller.k}..{k - 1} missing; continuing at step {k}")
-            self.controller.k = k
-        self.mark_running()
-        t0 = time.perf_counter()
-        self._out = out = self.controller.step(state)
-        compute_ms = 1e3 * (time.perf_counter() - t0)
-        self.publish_step(stamp_ns, out.control, out.source, compute_ms)
-        self.steps_done += 1
-        self.last_step = k
+        sample = self.decode_odometry(msg)
+        if sample is not None:
+            self.publish_commands(self.loop.on_own(time.monotonic(), *sample))
 
-    def publish_extra(self, stamp_ns: int) -> None:
-        out = self._out
-        self.reference_pub.publish(cv.reference_to_msg(None, out.frame, SOURCE_NAMES[out.source], stamp_ns=stamp_ns))
+    def publish_extra(self, cmd: StepCommand) -> None:
+        out = cmd.output
+        self.reference_pub.publish(cv.reference_to_msg(None, out.frame, SOURCE_NAMES[out.source],
+                                                       stamp_ns=cmd.stamp_ns))
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:

@@ -34,9 +34,11 @@ from usv_formation_msgs_py import topics
 from usv_formation_msgs_py.frames import step_time, time_to_ns
 from usv_plant_sim.disturbance import ConstantDisturbance, SinusoidalDisturbance
 from usv_plant_sim.plant_config import PlantNodeConfig
+from usv_plant_sim.sample_filter import OdometryFilterConfig, ReferenceFilterConfig
 from usv_plant_sim.vessel_model import VesselParams
 
 from .config_loader import ConfigError
+from .degraded_modes import DegradedModeConfig
 from .reference import CircleCurve, LineCurve, SinusoidCurve
 from .scenario import ControllerSpec, LimitsSpec, Scenario, VesselSpec
 
@@ -108,8 +110,10 @@ _COMMON_DOC = """
     Shared fields: ``vessel_id`` (empty: the last component of the node's namespace),
     ``control_period_s`` h, ``initial`` [x, y, psi, u, v] at t = 0 (the controller's start
     state, as in the scenario), ``model`` (M, D of eq. 2), ``limits`` (section 5.1),
-    ``controller`` (every ``controller.*`` scenario key), input validation thresholds and
-    ``dry_run`` (log the parameters, exit 0)."""
+    ``controller`` (every ``controller.*`` scenario key), ``mode`` with the input timing
+    (``input_timeout_s``, ``realtime_input_wait_s``, ``max_extrapolation_s``), the input
+    filters (``odom_filter.*``, follower: ``reference_filter.*``), the degraded modes
+    (``degraded.*``, issue 5) and ``dry_run`` (log the parameters, exit 0)."""
 
 
 @dataclass(frozen=True)
@@ -124,10 +128,19 @@ class _VesselNodeConfig:
     model: VesselParams = field(default_factory=VesselParams)
     limits: LimitsSpec = field(default_factory=LimitsSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
-    max_speed: float = field(default=50.0, metadata=_md(
-        "Reject an odometry sample faster than this (0: no check)", "m/s", 0.0, 1e4))
-    max_jump: float = field(default=100.0, metadata=_md(
-        "Reject an odometry sample farther than this from the previous one (0: no check)", "m", 0.0, 1e6))
+    mode: Literal["lockstep", "realtime"] = field(default="lockstep", metadata=_md(
+        "How the plants advance: lockstep (a step waits for its inputs) or realtime (steady clock)"))
+    input_timeout_s: float = field(default=2.0, metadata=_md(
+        "lockstep: steady time a step waits for a late leader reference or neighbour before it goes on "
+        "without it (the stream then counts as absent until it sends again)", "s", 0.01, 3600.0))
+    realtime_input_wait_s: float = field(default=0.05, metadata=_md(
+        "realtime: steady time after the own odometry during which a step waits for the reference and "
+        "neighbours of the same stamp before it uses the latest ones, extrapolated", "s", 0.0, 10.0))
+    max_extrapolation_s: float = field(default=1.0, metadata=_md(
+        "Longest extrapolation of a late input to the step's stamp (older inputs are used as of this age)",
+        "s", 0.0, 60.0))
+    odom_filter: OdometryFilterConfig = field(default_factory=OdometryFilterConfig)
+    degraded: DegradedModeConfig = field(default_factory=DegradedModeConfig)
     waiting_status_period_s: float = field(default=0.1, metadata=_md(
         "Wall-clock period of the 'waiting' status (matched endpoint counts) before the first step", "s", 0.01, 60.0))
     dry_run: bool = field(default=False, metadata=_md("Declare and log the parameters, then exit 0"))
@@ -173,6 +186,7 @@ class FollowerNodeConfig(_VesselNodeConfig):
         "for collision avoidance (section 3.6) and step k waits for all of them"))
     offset: tuple[float, float] = field(default=(0.0, 0.0), metadata=_md(
         "L_j = [Lx, Ly] in the leader's body frame (eq. 5)", "m", -1e4, 1e4))
+    reference_filter: ReferenceFilterConfig = field(default_factory=ReferenceFilterConfig)
     max_pending_steps: int = field(default=2000, metadata=_md(
         "Steps of inputs buffered ahead of the current one before the oldest are dropped", "1", 10, 1_000_000))
 
@@ -221,7 +235,7 @@ def _vessel(scenario: Scenario, vessel_id: str) -> VesselSpec:
 
 
 def leader_config(scenario: Scenario, **overrides: Any) -> LeaderNodeConfig:
-    """The leader node's config for ``scenario`` (extra fields such as ``max_speed`` by keyword)."""
+    """The leader node's config for ``scenario`` (extra fields such as ``mode`` by keyword)."""
     v = scenario.leader
     return LeaderNodeConfig(
         vessel_id=v.id, control_period_s=scenario.control_period_s, initial=tuple(v.initial),

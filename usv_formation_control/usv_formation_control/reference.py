@@ -179,3 +179,15 @@ def follower_reference(params: VesselParams, frame: np.ndarray, offset: np.ndarr
     """Reference state and thrust of a follower with offset L_j in ``frame`` (eq. 4, 5)."""
     p, dp, ddp = offset_point(frame, offset)
     return reference_from_derivatives(params, p, dp, ddp, None, previous_psi)
+
+
+def extrapolate_frame(frame: np.ndarray, dt: float) -> np.ndarray:
+    """The frame ``dt`` [s] later at constant second derivatives (a Taylor step of order 2):
+    F(t + dt) = [p + p' dt + p'' dt^2 / 2, p' + p'' dt, p'']. What a follower tracks when the
+    leader's frame of its own step is late or lost: the latest accepted one carried to t_k.
+    ``dt == 0`` returns ``frame`` itself, so on-time inputs stay bit-identical."""
+    if dt == 0.0:
+        return frame
+    f = np.asarray(frame, dtype=float)
+    half = 0.5 * dt * dt
+    return np.concatenate([f[0:3] + f[3:6] * dt + f[6:9] * half, f[3:6] + f[6:9] * dt, f[6:9]])

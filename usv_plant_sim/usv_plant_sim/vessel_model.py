@@ -244,3 +244,15 @@ def augmented_buffers(nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
     bt = np.zeros((nx + nu, nu))
     bt[nx:, :] = np.eye(nu)
     return at, bt
+
+
+def dead_reckon(state: np.ndarray, dt: float) -> np.ndarray:
+    """[x, y, psi, u, v, r] carried ``dt`` [s] ahead at constant body velocities (eq. 1,
+    first-order): position along R(psi) [u, v], heading along r. A neighbour's last known
+    odometry brought to the own step's time for collision avoidance (section 3.6).
+    ``dt == 0`` returns ``state`` itself."""
+    if dt == 0.0:
+        return state
+    x, y, psi, u, v, r = (float(e) for e in state)
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([x + (c * u - s * v) * dt, y + (s * u + c * v) * dt, psi + r * dt, u, v, r])
