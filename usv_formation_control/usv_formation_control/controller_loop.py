@@ -466,7 +466,7 @@ class FollowerLoop(_LoopBase):
                 newer = len(own_ks) > 1
             since = self._pending_since.get(k, now)
             wait = self.config.input_timeout_s if self.lockstep else self.config.realtime_input_wait_s
-            due = now - since >= wait
+            due = now >= since + wait
             if not self._complete(k):
                 if self.lockstep:
                     if not due:

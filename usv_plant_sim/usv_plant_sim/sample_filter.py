@@ -103,7 +103,9 @@ class OdometryFilterConfig:
 
     max_speed: float = _f(10.0, "Largest plausible speed sqrt(u^2 + v^2); this hull's top speed is "
                           "tau_u_max / d11 = 80 / 12 = 6.7 m/s (section 5.1)", "m/s", 1e-3, 1e3)
-    max_yaw_rate: float = _f(10.0, "Largest plausible |r|", "rad/s", 1e-3, 1e3)
+    max_yaw_rate: float = _f(100.0, "Largest plausible |r|: the section 5.1 hull (d33 = 0.5) can reach "
+                             "(tau_r_max + w_r) / d33 = (40 + 7) / 0.5 = 94 rad/s, and spins at 14 rad/s "
+                             "unpowered in the Case I current", "rad/s", 1e-3, 1e4)
     max_jump_rate: float = _f(20.0, "Largest position change per second of stamp time between two "
                               "accepted samples (2x max_speed: room for a disturbance)", "m/s", 1e-3, 1e4)
     max_abs_position: float = _f(1e6, "Largest |x|, |y| (a garbage first sample must not become the "
