@@ -1,7 +1,8 @@
 """``usv-formation run``: the distributed formation (issue "distributed ROS 2 system").
 
 ``usv-formation run SCENARIO --out DIR [--set k=v ...] [--realtime] [--domain-id N]
-[--network] [--timeout-s S] [--heartbeat-timeout-s S] [--enclave PATH]``: one OS process per node over DDS, recorded to ``DIR/bag``,
+[--network] [--timeout-s S] [--heartbeat-timeout-s S] [--on-failure abort|continue|respawn]
+[--respawn-max N] [--enclave PATH]``: one OS process per node over DDS, recorded to ``DIR/bag``,
 then analysed like ``sim`` (see ``orchestrator`` for the sequence). Exit codes: 0 done,
 1 the run failed (reason printed last), 2 bad input (nothing started), 130 interrupted.
 """
@@ -26,7 +27,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return plan_only(scenario, Path(args.out), args.realtime)
     options = RunOptions(out=Path(args.out), realtime=args.realtime, domain_id=args.domain_id,
                          network=args.network, timeout_s=args.timeout_s,
-                         heartbeat_timeout_s=args.heartbeat_timeout_s, enclave=args.enclave)
+                         heartbeat_timeout_s=args.heartbeat_timeout_s, enclave=args.enclave,
+                         on_failure=args.on_failure, respawn_max=args.respawn_max)
     result = run_scenario(scenario, options)
     t = result.timings
     if result.exit_code == 0 and "stepping_s" in t:
@@ -74,6 +76,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--heartbeat-timeout-s", type=float, default=3.0, metavar="S",
                    help="a plant or controller silent on /<id>/status this long (steady clock) after time "
                         "started is reported as not answering and the run aborts with exit 1 (default 3 s)")
+    p.add_argument("--on-failure", choices=("abort", "continue", "respawn"), default="abort",
+                   help="a controller that exits or stops answering after time started: abort the run (default), "
+                        "continue without it (its plant steps on its command watchdog; exit 1 at the end, the "
+                        "analysis covers what was recorded) or respawn it with the same command line (up to "
+                        "--respawn-max times per node, then abort). A failed plant or recorder always aborts")
+    p.add_argument("--respawn-max", type=int, default=3, metavar="N",
+                   help="--on-failure respawn: restarts per node before the run aborts (default 3)")
     p.add_argument("--enclave", default=None, metavar="PATH",
                    help="SROS2 enclave for every child (--ros-args --enclave PATH; {id} and {node} are replaced "
                         "per child, e.g. /usv_formation/{id}/{node}); needs a ROS install with DDS-Security, "

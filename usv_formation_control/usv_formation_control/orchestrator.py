@@ -33,14 +33,30 @@ exit status and last log lines. A child that stops answering (SIGSTOP, a deadloc
 seen by ``watchdog.HeartbeatMonitor``: once time has started, every plant and controller
 must publish ``/<id>/status`` at least every ``heartbeat_timeout_s`` (default 3 s; the
 nodes publish on a steady-clock timer even when stalled in lockstep); a silent one is
-reported as ``not answering for X s`` with its last log lines. Either way the run aborts
-(exit 1) after stopping every node in order, so the bag is finished and readable.
+reported as ``not answering for X s`` with its last log lines. What happens next is the
+failure policy (``on_failure``, ``--on-failure``), applied to controllers once time has
+started (a plant, the recorder, or any child before time starts, always aborts: there is
+no run without them):
+
+- ``abort`` (default): stop every node in order (the bag is finished and readable), exit 1;
+- ``continue``: go on without it. Its plant keeps stepping on its command watchdog (in
+  lockstep: after ``lockstep_timeout_s``, the last command ramped to zero, at most one
+  control period of wall time per step while lost). The run is done when every plant
+  has finished and every controller that never failed has answered the last step; the
+  analysis covers what was recorded (each vessel's rows up to where its samples stop,
+  exact counts checked for the nodes that never failed), then exit 1;
+- ``respawn``: start the child again with the same command line (its log continues in
+  the same file) up to ``respawn_max`` times per node, then abort. The respawned node
+  joins mid-run; its vessel is checked like one under ``continue``; exit 1 at the end.
+
+``run.json`` lists every failure (node, kind, exit status, wall and simulation time of
+the detection) and every respawn.
 ``enclave`` (``--enclave``) appends ``--enclave <path>`` to every child's ``--ros-args``
 (``{id}`` and ``{node}`` replaced per child) for users with SROS2 on a full ROS install.
 
 Exit codes: 0 done; 1 the run failed (a node died or stopped answering: its name, exit
-status or silence and last log lines are printed; graph not connected in time; stalled;
-messages lost); 2 bad input
+status or silence and last log lines are printed, also when the run went on with
+``continue`` or ``respawn``; graph not connected in time; stalled; messages lost); 2 bad input
 (nothing started); 130 interrupted (Ctrl-C / SIGTERM): the nodes are stopped in order and
 the bag is finished, no analysis.
 """
@@ -117,6 +133,14 @@ class RunOptions:
     enclave: str | None = None
     """SROS2 enclave passed as ``--ros-args --enclave`` to every child; ``{id}`` and ``{node}``
     are replaced by the child's vessel id (``run`` for the recorder) and node name."""
+    on_failure: str = "abort"
+    """What a controller that exits or stops answering after time started does to the run:
+    ``abort``, ``continue`` or ``respawn`` (see the module docstring)."""
+    respawn_max: int = 3
+    """``respawn``: restarts per node; the next failure of that node aborts the run."""
+
+
+ON_FAILURE = ("abort", "continue", "respawn")
 
 
 @dataclass(frozen=True)
@@ -177,6 +201,11 @@ class RunResult:
     """CPU time of each process while time ran (start of the run to its last step) [s]."""
     metrics: dict[str, Any] | None = None
     bag_counts: dict[str, int] = field(default_factory=dict)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+    """One entry per detected failure: node, fqn, kind (``exit`` / ``not_answering``), exit
+    status, ``detected_after_s`` (wall, from the start of time), ``step`` (simulation),
+    ``action`` (``abort`` / ``continue`` / ``respawn``)."""
+    respawns: list[dict[str, Any]] = field(default_factory=list)
 
 
 # --- plan ------------------------------------------------------------------------------------------
@@ -404,9 +433,18 @@ def _describe_exit(code: int) -> str:
 # --- the run -----------------------------------------------------------------------------------------
 
 class _Child:
-    def __init__(self, launch: NodeLaunch, proc: subprocess.Popen, log: Path) -> None:
-        self.launch, self.proc, self.log = launch, proc, log
+    def __init__(self, launch: NodeLaunch, proc: subprocess.Popen, log: Path, cmd: list[str]) -> None:
+        self.launch, self.proc, self.log, self.cmd = launch, proc, log, cmd
         self.stopping = False
+        self.failed = False
+        """A failure of this node was reported (it no longer counts for progress)."""
+        self.handled_pid: int | None = None
+        """The process whose exit was already reported (continue: reported once)."""
+        self.silent = False
+        """Reported as not answering and not heard from since."""
+        self.respawns = 0
+        self.awaiting_first_beat = False
+        """Respawned, no status yet: its heartbeat has a start-up grace until the first one."""
 
 
 class Orchestrator:
@@ -422,10 +460,22 @@ class Orchestrator:
         self._hurry = False
         self._ros = None
         self._heartbeat = None
+        self._t_start: float | None = None
+        self._env: dict[str, str] = {}
+        self._by_name: dict[str, _Child] = {}
 
     # --- processes ------------------------------------------------------------------------
+    def _popen(self, n: NodeLaunch, cmd: list[str], log_path: Path, append: bool) -> subprocess.Popen:
+        death = signal.SIGTERM if n.role == "recorder" else signal.SIGKILL
+        with open(log_path, "ab" if append else "wb") as log:
+            # A respawn forks after DDS threads exist: the child only runs prctl/getppid
+            # (_child_setup) before exec, nothing that takes a lock another thread may hold.
+            return subprocess.Popen(cmd, env=self._env, stdin=subprocess.DEVNULL, stdout=log,
+                                    stderr=subprocess.STDOUT, process_group=0,
+                                    preexec_fn=_child_setup(os.getpid(), int(death)), close_fds=True)
+
     def _spawn_all(self, env: dict[str, str]) -> None:
-        me = os.getpid()
+        self._env = env
         for n in self.plan.nodes:
             exe = find_executable(n.package, n.executable)
             if exe is None:
@@ -436,25 +486,22 @@ class Orchestrator:
                    "--params-file", str(self.out / "params" / f"{n.name}.yaml")]
             if self.opt.enclave:
                 cmd += ["--enclave", enclave_path(self.opt.enclave, n)]
-            death = signal.SIGTERM if n.role == "recorder" else signal.SIGKILL
-            with open(log_path, "wb") as log:
-                proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                        process_group=0, preexec_fn=_child_setup(me, int(death)), close_fds=True)
-            self.children.append(_Child(n, proc, log_path))
+            self.children.append(_Child(n, self._popen(n, cmd, log_path, append=False), log_path, cmd))
 
     def _check_children(self) -> None:
         for c in self.children:
             code = c.proc.poll()
-            if code is not None and not c.stopping:
+            if code is not None and not c.stopping and c.handled_pid != c.proc.pid:
+                c.handled_pid = c.proc.pid
                 tail = _tail(c.log)
                 hint = ("\n(hint: this Fast DDS build has no DDS-Security plugins)"
                         if "secur" in tail.lower() else "")
-                raise RunError(
-                    f"node {c.launch.name} ({c.launch.fqn}) died: {_describe_exit(code)}; last lines of {c.log}:\n"
-                    + tail + hint)
+                self._failure(c, "exit", code,
+                              f"node {c.launch.name} ({c.launch.fqn}) died: {_describe_exit(code)}; "
+                              f"last lines of {c.log}:\n" + tail + hint)
 
     def _check_heartbeats(self) -> None:
-        """A watched child silent on its status for heartbeat_timeout_s: report it (RunError)."""
+        """A watched child silent on its status for heartbeat_timeout_s: report it, apply the policy."""
         monitor = self._heartbeat
         if monitor is None:
             return
@@ -463,10 +510,80 @@ class Orchestrator:
             c = next(c for c in self.children if c.launch.name == name)
             if c.proc.poll() is not None:
                 continue  # an exit: _check_children reports it with its status
-            raise RunError(
-                f"node {name} ({c.launch.fqn}) not answering for {monitor.age(name, now):.1f} s "
-                f"(no {topics.status(c.launch.vessel_id)} message; hung or stopped, process {c.proc.pid} "
-                f"still exists); last lines of {c.log}:\n" + _tail(c.log))
+            c.silent = True
+            self._failure(c, "not_answering", None,
+                          f"node {name} ({c.launch.fqn}) not answering for {monitor.age(name, now):.1f} s "
+                          f"(no {topics.status(c.launch.vessel_id)} message; hung or stopped, process {c.proc.pid} "
+                          f"still exists); last lines of {c.log}:\n" + _tail(c.log))
+
+    def _failure(self, c: _Child, kind: str, code: int | None, message: str) -> None:
+        """Report a failure at once and apply the policy: RunError (abort), or go on."""
+        policy = self.opt.on_failure
+        if self._t_start is None or c.launch.role != "controller":
+            policy = "abort"  # no run without its plants and recorder, nor before time starts
+        if policy == "respawn" and c.respawns >= self.opt.respawn_max:
+            message += (f"\n{c.launch.name} was already respawned {c.respawns} time(s) "
+                        f"(--respawn-max {self.opt.respawn_max}): giving up")
+            policy = "abort"
+        now = time.monotonic()
+        steps = self._ros.step.get(f"{c.launch.vessel_id}/controller", -1) if self._ros is not None else -1
+        self.result.failures.append({
+            "node": c.launch.name, "fqn": c.launch.fqn, "kind": kind, "pid": c.proc.pid,
+            "exit": None if code is None else _describe_exit(code), "returncode": code,
+            "detected_after_s": None if self._t_start is None else round(now - self._t_start, 3),
+            "last_step": steps, "action": policy})
+        c.failed = True
+        if policy == "continue" and all(k.failed for k in self.children if k.launch.role == "controller"):
+            message += "\nno controller is left: nothing to continue"
+            policy = self.result.failures[-1]["action"] = "abort"
+        if policy == "abort":
+            raise RunError(message)
+        if policy == "continue":
+            self.say(message + "\n--on-failure continue: the run goes on without it "
+                     f"(its plant steps on its command watchdog); {c.launch.name} is no longer waited for")
+            if kind == "exit" and self._heartbeat is not None:
+                self._heartbeat.forget(c.launch.name)
+            return
+        self._respawn(c, message)
+
+    def _respawn(self, c: _Child, message: str) -> None:
+        """Kill what is left of the child (a hung one), start it again with the same command line."""
+        if c.proc.poll() is None:
+            try:
+                os.killpg(c.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            c.proc.wait()
+        c.handled_pid = c.proc.pid
+        c.respawns += 1
+        with open(c.log, "ab") as log:
+            log.write(f"\n=== usv-formation run: respawn {c.respawns}/{self.opt.respawn_max} of {c.launch.name} "
+                      f"===\n".encode())
+        old_pid = c.proc.pid
+        c.proc = self._popen(c.launch, c.cmd, c.log, append=True)
+        c.silent = False
+        c.awaiting_first_beat = True
+        now = time.monotonic()
+        self.result.respawns.append({"node": c.launch.name, "respawn": c.respawns, "old_pid": old_pid,
+                                     "pid": c.proc.pid, "after_s": round(now - (self._t_start or now), 3)})
+        if self._heartbeat is not None:
+            self._heartbeat.forget(c.launch.name)
+            # A fresh process needs its start-up (imports, DDS discovery) before its first status.
+            self._heartbeat.watch(c.launch.name, now + max(0.0, self.opt.timeout_s - self.opt.heartbeat_timeout_s))
+        self.say(message + f"\n--on-failure respawn: restarted {c.launch.name} as process {c.proc.pid} "
+                 f"(respawn {c.respawns} of at most {self.opt.respawn_max}); its log continues in {c.log}")
+
+    def _on_beat(self, name: str, t: float) -> None:
+        c = self._by_name.get(name)
+        monitor = self._heartbeat
+        if c is not None and c.awaiting_first_beat and monitor is not None:
+            c.awaiting_first_beat = False
+            monitor.forget(name)  # end the start-up grace: from now on the normal timeout
+            monitor.watch(name, t)
+            self.say(f"node {name} ({c.launch.fqn}) is up again (process {c.proc.pid})")
+        if c is not None and c.silent:
+            c.silent = False
+            self.say(f"node {name} ({c.launch.fqn}) answers again")
 
     def _start_heartbeats(self, ros) -> None:
         """Watch every plant and controller from now on (their status names -> child names)."""
@@ -480,8 +597,15 @@ class Orchestrator:
                 kind = nc.NODE_PLANT if c.launch.role == "plant" else "controller"
                 by_status[f"{c.launch.vessel_id}/{kind}"] = c.launch.name
                 monitor.watch(c.launch.name, now)
-        ros.on_status = lambda status_name, t: (monitor.beat(by_status[status_name], t)
-                                                if status_name in by_status else None)
+        self._by_name = {c.launch.name: c for c in self.children}
+
+        def on_status(status_name: str, t: float) -> None:
+            name = by_status.get(status_name)
+            if name is not None:
+                self._on_beat(name, t)
+                monitor.beat(name, t)
+
+        ros.on_status = on_status
         self._heartbeat = monitor
 
     def _signal(self, c: _Child, sig: int) -> None:
@@ -495,6 +619,11 @@ class Orchestrator:
     def _stop_group(self, children: list[_Child], grace_s: float) -> None:
         for c in children:
             self._signal(c, signal.SIGINT)
+            if c.silent and c.proc.poll() is None:
+                try:
+                    os.killpg(c.proc.pid, signal.SIGCONT)  # a stopped process cannot handle SIGINT
+                except (ProcessLookupError, PermissionError):
+                    pass
         deadline = time.monotonic() + grace_s
         for c in children:
             while c.proc.poll() is None and time.monotonic() < deadline and not self._hurry:
@@ -575,7 +704,7 @@ class Orchestrator:
             ros.start_plants(timeout_s=opt.timeout_s, check=self._check_children)
             started = True
             cpu0 = {c.launch.name: cpu_seconds(c.proc.pid) or 0.0 for c in self.children}
-            t_start = time.monotonic()
+            t_start = self._t_start = time.monotonic()
             res.timings["startup_s"] = t_start - t0
             self.say(f"graph connected in {res.timings['startup_s']:.2f} s: time starts")
             self._start_heartbeats(ros)
@@ -594,7 +723,12 @@ class Orchestrator:
             res.timings["shutdown_s"] = time.monotonic() - t_done
             self._check_exit_codes()
             if opt.analyse:
-                self._analyse()
+                try:
+                    self._analyse()
+                except RunError as exc:
+                    raise RunError(f"{self._failure_summary()}; {exc}" if res.failures else str(exc)) from None
+            if res.failures:
+                raise RunError(self._failure_summary())
             res.exit_code, res.reason = EXIT_OK, ""
         except KeyboardInterrupt:
             self.say("interrupted: stopping the nodes in order")
@@ -636,25 +770,30 @@ class Orchestrator:
         sc = self.plan.scenario
         steps = sc.steps
         progress = Progress(f"run {sc.name}", sc.control_period_s) if self.opt.progress else None
-        last_done, last_change = -1, time.monotonic()
+        last_done, last_change = None, time.monotonic()
         while True:
             self._check_children()
             self._check_heartbeats()
             ros.spin(0.05)
-            done = ros.steps_done()
+            failed = {c.launch.vessel_id for c in self.children if c.failed and c.launch.role == "controller"}
+            done = ros.steps_done(exclude=failed)
+            # With a failed controller its plant steps on the watchdog: that is progress too,
+            # and the run ends only once every plant has published its last sample.
+            plants = ros.plant_steps() if failed else ()
             now = time.monotonic()
-            if done != last_done:
-                if progress is not None:
+            if (done, plants) != last_done:
+                if progress is not None and (last_done is None or done != last_done[0]):
                     progress(done, steps)
-                last_done, last_change = done, now
-            if done >= steps:
+                last_done, last_change = (done, plants), now
+            if done >= steps and (not failed or ros.plants_finished()):
                 return
             if now - last_change > self.opt.timeout_s:
                 raise RunError(f"no progress for {self.opt.timeout_s:.0f} s at t = {done * sc.control_period_s:.1f} s: "
                                + ros.describe_progress())
 
     def _check_exit_codes(self) -> None:
-        bad = [c for c in self.children if c.proc.returncode not in (0, -signal.SIGINT)]
+        bad = [c for c in self.children if c.proc.returncode not in (0, -signal.SIGINT)
+               and c.handled_pid != c.proc.pid]
         for c in bad:
             self.say(f"warning: {c.launch.name} ended with {_describe_exit(c.proc.returncode)} after the run; "
                      f"last lines of {c.log}:\n{_tail(c.log)}")
@@ -673,22 +812,39 @@ class Orchestrator:
         info = reader.topic_info()
         self.result.bag_counts = {t: i.message_count for t, i in info.items()}
         samples = read_samples(reader, sc)
-        table = timeseries_from_samples(samples, sc)
-        extra = {"loop_timing": loop_timing(samples, sc)} if self.plan.realtime else None
-        metrics = write_analysis(self.out, table, sc, sc.to_yaml(), extra)
+        failed = {c.launch.vessel_id for c in self.children if c.failed and c.launch.role == "controller"}
+        table = timeseries_from_samples(samples, sc) if not failed else timeseries_with_gaps(samples, sc)
+        extra: dict[str, Any] = {"loop_timing": loop_timing(samples, sc)} if self.plan.realtime else {}
+        if self.result.failures:
+            extra["faults"] = {"on_failure": self.opt.on_failure, "failures": self.result.failures,
+                               "respawns": self.result.respawns,
+                               "steps_recorded": {v.id: len(recorded_steps(samples, v.id)) for v in sc.vessels},
+                               "min_pairwise_distance_odom_m": min_odometry_distance(samples)}
+        metrics = write_analysis(self.out, table, sc, sc.to_yaml(), extra or None)
         self.result.metrics = metrics
         print(summary_table(metrics))
         print(f"wrote {self.out}/metrics.json, timeseries.csv, figures/, bag/, logs/; report: "
               f"{(self.out / 'report.html').resolve()}")
         lost = []
+        # Topics a failed controller publishes (and the reference, if that is the leader)
+        # stop or have a gap: checked for duplicates only; everything else exactly.
+        partial = {topics.thrust(v) for v in failed} | {topics.virtual_odom(v) for v in failed} \
+            | {topics.status(v) for v in failed}
+        if sc.leader.id in failed:
+            partial.add(topics.FORMATION_REFERENCE)
         for topic, n in self.plan.expected_counts().items():
             got = self.result.bag_counts.get(topic, 0)
             if topic.endswith("/status"):
                 vid = topic.split("/")[1]
                 got = len(samples.vessels[vid].records)
-            if got != n:
+            if topic in partial:
+                if got > n:
+                    lost.append(f"{topic}: {got} messages, more than the {n} steps")
+            elif got != n:
                 lost.append(f"{topic}: {got} of {n}")
-        if samples.complete_steps() != sc.steps:
+        if samples.duplicates:
+            lost.append(f"{samples.duplicates} duplicate samples")
+        if not failed and samples.complete_steps() != sc.steps:
             lost.append(f"complete steps: {samples.complete_steps()} of {sc.steps}")
         if lost:
             raise RunError("the bag misses messages: " + "; ".join(lost))
@@ -698,11 +854,76 @@ class Orchestrator:
         doc = {"exit_code": res.exit_code, "reason": res.reason, "domain_id": res.domain_id,
                "mode": "realtime" if self.plan.realtime else "lockstep", "started": started,
                "processes": len(self.plan.nodes), "cpu_count": os.cpu_count(),
-               "timings": res.timings, "rss_kib": res.rss_kib, "cpu_s": res.cpu_s, "bag_counts": res.bag_counts}
+               "timings": res.timings, "rss_kib": res.rss_kib, "cpu_s": res.cpu_s, "bag_counts": res.bag_counts,
+               "on_failure": self.opt.on_failure, "respawn_max": self.opt.respawn_max,
+               "failures": res.failures, "respawns": res.respawns}
         try:
             (self.out / "run.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
         except OSError:
             pass
+
+
+    def _failure_summary(self) -> str:
+        res = self.result
+        parts = []
+        for f in res.failures:
+            what = f["exit"] if f["kind"] == "exit" else "not answering"
+            parts.append(f"{f['node']} {what}, detected {f['detected_after_s']} s after the start "
+                         f"(last step answered: {f['last_step']})")
+        text = f"{len(res.failures)} failure(s) during the run (--on-failure {self.opt.on_failure}): " + "; ".join(parts)
+        if res.respawns:
+            text += f"; {len(res.respawns)} respawn(s): " + ", ".join(
+                f"{r['node']} #{r['respawn']} at {r['after_s']} s" for r in res.respawns)
+        if res.metrics is not None:
+            text += "; metrics.json and timeseries.csv cover what was recorded"
+        return text
+
+
+def recorded_steps(samples, vessel_id: str) -> list[int]:
+    """Steps for which ``vessel_id`` has every sample (odometry, thrust, disturbance, record)."""
+    s = samples.vessels[vessel_id]
+    return sorted(k for k in s.records if k in s.odom and k in s.thrust and k in s.disturbance)
+
+
+def timeseries_with_gaps(samples, scenario: Scenario):
+    """The timeseries of a run in which a controller failed: for each step, a row for every
+    vessel that has all its samples of that step (and, for a follower, the leader's
+    odometry), so a vessel whose controller stopped has rows up to there (and again after a
+    respawn once it answers) while the others cover the whole run. Same rows as
+    ``bag_timeseries.timeseries_from_samples`` wherever every vessel is complete."""
+    from .timeseries import Timeseries
+    from .step_record import timeseries_row
+
+    sc = scenario
+    limits = sc.limits.thrust
+    leader = samples.vessels[sc.leader.id]
+    table = Timeseries()
+    have = {v.id: set(recorded_steps(samples, v.id)) for v in sc.vessels}
+    for k in range(sc.steps):
+        if k not in leader.odom:
+            continue
+        for v in sc.vessels:
+            if k not in have[v.id]:
+                continue
+            s = samples.vessels[v.id]
+            table.append(timeseries_row(sc, v, k, s.odom[k], limits.clamp(s.thrust[k]), leader.odom[k],
+                                        s.records[k], s.disturbance[k]))
+    return table
+
+
+def min_odometry_distance(samples) -> float | None:
+    """Smallest distance between any two vessels over every step where both have odometry,
+    including a vessel without a controller (drifting on its plant's watchdog) [m]."""
+    ids = list(samples.vessels)
+    best: float | None = None
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            oa, ob = samples.vessels[a].odom, samples.vessels[b].odom
+            for k in oa.keys() & ob.keys():
+                d = float(((oa[k][0] - ob[k][0]) ** 2 + (oa[k][1] - ob[k][1]) ** 2) ** 0.5)
+                if best is None or d < best:
+                    best = d
+    return best
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
@@ -822,9 +1043,23 @@ class GraphWatcher:
             raise RunError(f"plants refused ~/start: {refused}")
 
     # --- progress -----------------------------------------------------------------------
-    def steps_done(self) -> int:
-        """Steps every controller has answered (min over vessels of last step + 1)."""
-        return min(self.step.get(name, -1) + 1 for name in self.controllers.values())
+    def steps_done(self, exclude: set[str] | frozenset[str] = frozenset()) -> int:
+        """Steps every controller (but those of the vessels in ``exclude``) has answered
+        (min over vessels of last step + 1; the number of steps if all are excluded)."""
+        left = [name for vid, name in self.controllers.items() if vid not in exclude]
+        if not left:
+            return self.plan.scenario.steps
+        return min(self.step.get(name, -1) + 1 for name in left)
+
+    def plant_steps(self) -> tuple[int, ...]:
+        """Each plant's latest reported step (-1 before its first status)."""
+        return tuple(int(self.status.get(f"{v.id}/{nc.NODE_PLANT}", {}).get("step", -1))
+                     for v in self.plan.scenario.vessels)
+
+    def plants_finished(self) -> bool:
+        """Every plant has reported ``state: finished`` (it published its last sample)."""
+        return all(self.status.get(f"{v.id}/{nc.NODE_PLANT}", {}).get("state") == "finished"
+                   for v in self.plan.scenario.vessels)
 
     def describe_progress(self) -> str:
         parts = []
@@ -866,6 +1101,10 @@ def run_scenario(scenario: Scenario, options: RunOptions) -> RunResult:
             raise BadInput("--timeout-s must be positive")
         if not (options.heartbeat_timeout_s > 0 and options.heartbeat_timeout_s < float("inf")):
             raise BadInput("--heartbeat-timeout-s must be a finite positive number of seconds")
+        if options.on_failure not in ON_FAILURE:
+            raise BadInput(f"--on-failure {options.on_failure!r}: expected one of {', '.join(ON_FAILURE)}")
+        if not isinstance(options.respawn_max, int) or options.respawn_max < 0:
+            raise BadInput(f"--respawn-max {options.respawn_max!r} must be a whole number >= 0")
         if options.enclave is not None and not options.enclave.startswith("/"):
             raise BadInput(f"--enclave {options.enclave!r} must be an absolute enclave path such as "
                            "/usv_formation/{id}/{node}")
