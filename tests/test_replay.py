@@ -1,6 +1,7 @@
 """``usv-formation replay``: a bag alone gives the analysis of the run that recorded it.
 
-One short lockstep ``run`` (Case I, 10 s, one process per node) provides the bag:
+One short lockstep ``run`` (Case I, 10 s, one process per node; the session's
+``short_run`` of tests/conftest.py, shared with test_verify.py) provides the bag:
 
 - replaying it (bag directory or bare .mcap) gives byte-identical metrics.json,
   timeseries.csv (and figures, report) to what ``run`` wrote;
@@ -19,10 +20,8 @@ import io
 import json
 import math
 import os
-import random
 import re
 import shutil
-import signal
 import struct
 import subprocess
 import sys
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import SHORT_RUN_DURATION_S
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
@@ -46,7 +46,7 @@ from usv_formation_msgs_py.frames import quaternion_to_yaw
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = Path(sys.executable).parent / "usv-formation"
-DURATION_S = 10.0
+DURATION_S = SHORT_RUN_DURATION_S
 H = 0.2
 STEPS = int(round(DURATION_S / H))
 VESSELS = ("usv0", "usv1", "usv2")
@@ -59,23 +59,9 @@ def usv(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A short lockstep ``usv-formation run`` (starts ROS processes; the orchestrator
-    stops all of them before it exits)."""
-    out = tmp_path_factory.mktemp("run") / "case1"
-    proc = subprocess.Popen(
-        [str(CLI), "run", str(ROOT / "scenarios" / "case1_sinusoid.yaml"), "--out", str(out),
-         "--set", f"duration_s={DURATION_S}", "--domain-id", str(random.randint(100, 200))],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        stdin=subprocess.DEVNULL)
-    try:
-        stdout, stderr = proc.communicate(timeout=240)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stdout[-3000:] + stderr[-3000:]
-    return out
+def run_dir(short_run: Path) -> Path:
+    """The session's short lockstep run (tests/conftest.py ``short_run``, Case I, 10 s)."""
+    return short_run
 
 
 def tree(path: Path) -> dict[str, tuple[int, int]]:

@@ -14,97 +14,18 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import signal
-import subprocess
-import sys
-import time
-import uuid
 from pathlib import Path
 
 import numpy as np
-import process_markers
 import pytest
+from conftest import CASES, Run, marker_pids
 
 from usv_formation_control import cli
 from usv_formation_control.bag.reader import open_bag
 from usv_formation_control.timeseries import COLUMNS, FLOAT_COLUMNS, Timeseries
 
 pytestmark = pytest.mark.ros
-
-ROOT = Path(__file__).resolve().parents[1]
-CASES = {c: ROOT / "scenarios" / f"{c}.yaml" for c in ("case1_sinusoid", "case2_circle", "case3_line")}
-CLI = Path(sys.executable).parent / "usv-formation"
-MARKER = "USV_FORMATION_TEST_MARKER"
-
-
-def marker_pids(marker: str) -> list[int]:
-    return process_markers.marker_pids(MARKER, marker)
-
-
-class Run:
-    """``usv-formation run`` as a subprocess with its own marker; killed on close."""
-
-    def __init__(self, scenario: Path, out: Path, *args: str) -> None:
-        self.marker = uuid.uuid4().hex
-        self.out = out
-        env = dict(os.environ, **{MARKER: self.marker}, PYTHONUNBUFFERED="1")
-        self.stdout_path, self.stderr_path = out.with_suffix(".stdout"), out.with_suffix(".stderr")
-        with open(self.stdout_path, "wb") as so, open(self.stderr_path, "wb") as se:
-            self.proc = subprocess.Popen(
-                [str(CLI), "run", str(scenario), "--out", str(out),
-                 "--domain-id", str(random.randint(100, 200)), *args],
-                env=env, stdout=so, stderr=se, stdin=subprocess.DEVNULL, start_new_session=True)
-
-    def stderr(self) -> str:
-        return self.stderr_path.read_text(errors="replace")
-
-    def stdout(self) -> str:
-        return self.stdout_path.read_text(errors="replace")
-
-    def wait_for(self, cond, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if self.proc.poll() is not None:
-                raise AssertionError(f"run ended ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}")
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}:\n{self.stderr()}")
-            time.sleep(0.05)
-
-    def wait(self, timeout: float) -> int:
-        return self.proc.wait(timeout=timeout)
-
-    def children_gone(self, timeout: float = 30.0) -> list[int]:
-        deadline = time.monotonic() + timeout
-        left = marker_pids(self.marker)
-        while left and time.monotonic() < deadline:
-            time.sleep(0.1)
-            left = marker_pids(self.marker)
-        return left
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(timeout=10)
-        for pid in marker_pids(self.marker):
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-
-
-@pytest.fixture
-def runs():
-    started: list[Run] = []
-
-    def start(*args, **kw) -> Run:
-        r = Run(*args, **kw)
-        started.append(r)
-        return r
-
-    yield start
-    for r in started:
-        r.close()
 
 
 def sim_output(scenario: Path, out: Path, *overrides: str) -> None:
@@ -135,7 +56,7 @@ def metrics_without_solve_time(path: Path) -> dict:
 
 
 def wait_progress(run: Run, percent: int, timeout: float = 120.0) -> None:
-    run.wait_for(lambda: f"({percent} %" in run.stderr(), timeout, f"{percent} % progress")
+    run.wait_progress(percent, timeout)
 
 
 # --- determinism -------------------------------------------------------------------------------
@@ -295,17 +216,7 @@ def test_killed_follower_is_reported_and_the_run_fails_with_a_readable_bag(tmp_p
     run = runs(CASES["case1_sinusoid"], tmp_path / "out")
     wait_progress(run, 10)
 
-    def follower_pid() -> int | None:
-        for pid in marker_pids(run.marker):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if any(c.endswith(b"follower_node") for c in cmd) and b"__ns:=/usv1" in cmd:
-                return pid
-        return None
-
-    pid = follower_pid()
+    pid = run.node_pid("follower_node", "usv1")
     assert pid is not None
     os.kill(pid, signal.SIGKILL)
     assert run.wait(timeout=60) == 1, run.stderr()

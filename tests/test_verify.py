@@ -1,6 +1,6 @@
 """``usv-formation verify``: the recorded controllers re-run on their recorded inputs.
 
-A short lockstep ``run`` verifies (every controller reproduces every recorded step);
+A short lockstep ``run`` (the session's ``short_run`` of tests/conftest.py) verifies (every controller reproduces every recorded step);
 copies of its bag written with BagWriter, each with one recorded output altered (a thrust
 value, a status field, the leader's reference), fail at exactly that step and field with
 exit 1; without params attachments the controllers come from scenario.yaml; not a bag
@@ -9,15 +9,13 @@ exits 2.
 
 from __future__ import annotations
 
-import os
-import random
-import signal
 import subprocess
 import sys
 from pathlib import Path
 from typing import Callable
 
 import pytest
+from conftest import SHORT_RUN_STEPS
 
 rclpy = pytest.importorskip("rclpy")
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
@@ -31,27 +29,14 @@ pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = Path(sys.executable).parent / "usv-formation"
-DURATION_S = 8.0
-STEPS = 40
+STEPS = SHORT_RUN_STEPS
 H_NS = 200_000_000
 
 
 @pytest.fixture(scope="module")
-def run_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("run") / "case1"
-    proc = subprocess.Popen(
-        [str(CLI), "run", str(ROOT / "scenarios" / "case1_sinusoid.yaml"), "--out", str(out),
-         "--set", f"duration_s={DURATION_S}", "--domain-id", str(random.randint(100, 200))],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        stdin=subprocess.DEVNULL)
-    try:
-        stdout, stderr = proc.communicate(timeout=240)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stdout[-3000:] + stderr[-3000:]
-    return out / "bag"
+def run_bag(short_run: Path) -> Path:
+    """The bag of the session's short lockstep run (tests/conftest.py ``short_run``)."""
+    return short_run / "bag"
 
 
 def usv(*args: str) -> subprocess.CompletedProcess:
