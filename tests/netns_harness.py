@@ -114,12 +114,17 @@ class TestNet:
     procs: list[subprocess.Popen] = field(default_factory=list)
     relay_stats: dict[str, Path] = field(default_factory=dict)
 
+    bridge_needed: bool = True
+    """False: no namespaces at all, every process on this host (``spawn(None, ...)``)."""
+
     def __post_init__(self) -> None:
         self.subnet = random.randint(1, 250)
         self.bridge = f"u{self.run_id}br"
         self._netns: list[str] = []
-        self._links: list[str] = [self.bridge]
+        self._links: list[str] = [self.bridge] if self.bridge_needed else []
         self._closed = False
+        if not self.bridge_needed:
+            return
         _ip("link", "add", self.bridge, "type", "bridge")
         # No IGMP querier on this bridge: flood multicast (SPDP discovery) instead of snooping it away.
         _ip("link", "set", self.bridge, "type", "bridge", "mcast_snooping", "0")
@@ -217,6 +222,8 @@ class TestNet:
 
     def leftovers(self) -> list[str]:
         """Namespaces, links and processes of this run still present (empty after close())."""
+        if not self.bridge_needed:
+            return [f"pid {p}" for p in process_markers.marker_pids(MARKER, self.run_id)]
         out = [f"netns {ns}" for ns in _ip("netns", "list", check=False).stdout.split() if ns.startswith(f"u{self.run_id}")]
         out += [f"link {line.split(':')[1].strip()}" for line in _ip("-o", "link", check=False).stdout.splitlines()
                 if f"u{self.run_id}" in line]
@@ -271,6 +278,14 @@ class Formation:
             argv = shlex.split(line)
             name = Path(argv[argv.index("--params-file") + 1]).stem
             self.argv[name] = argv + self.extra_args.get(name, [])
+        self.workarounds: list[str] = []
+        if realtime:
+            # orchestrator.plan_run does not pass the run's mode to the controller configs yet
+            # (their ``mode`` defaults to lockstep): give it to them here, and say so.
+            for n in self.plan.nodes:
+                if n.role == "controller" and "mode: lockstep" in n.params_yaml:
+                    self.argv[n.name] += ["-p", "mode:=realtime"]
+                    self.workarounds.append(f"{n.name}: -p mode:=realtime (the plan says lockstep)")
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs = self.out / "logs"
         self.operator: subprocess.Popen | None = None
@@ -293,9 +308,10 @@ class Formation:
                 tail = "\n".join(self.log(name).read_text(errors="replace").splitlines()[-15:])
                 raise AssertionError(f"{name} exited with {p.returncode}; last lines:\n{tail}")
 
-    def start_operator(self, domain: int, timeout_s: float = 120.0, ignore: list[str] | None = None) -> None:
+    def start_operator(self, domain: int, timeout_s: float = 120.0, ignore: list[str] | None = None,
+                       done_when: str = "controllers") -> None:
         argv = [PY, str(HERE / "netns_operator.py"), "--out", str(self.out), "--domain", str(domain),
-                "--timeout-s", str(timeout_s)]
+                "--timeout-s", str(timeout_s), "--done-when", done_when]
         if self.realtime:
             argv.append("--realtime")
         for item in ignore or []:

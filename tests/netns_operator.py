@@ -8,7 +8,8 @@ every planned link is matched, calls every plant's ``~/start`` back to back (rea
 plants then tick in phase), then follows the controllers' per-step statuses until every
 step has been answered. ``--ignore`` drops missing-link lines that start with the given
 text (a link a test rerouted on purpose, e.g. a controller whose ``odom`` is remapped to a
-relay). Prints ``connected``, ``started``, ``progress k/N`` and ``done`` lines; exit 0
+relay). ``--done-when plants`` ends when every plant has finished instead (a run in which
+a controller is starved on purpose). Prints ``connected``, ``started``, ``progress k/N`` and ``done`` lines; exit 0
 when done, 1 with ``error: ...`` (not connected or no progress within ``--timeout-s``).
 """
 
@@ -27,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", action="store_true")
     p.add_argument("--ignore", action="append", default=[])
     p.add_argument("--timeout-s", type=float, default=120.0)
+    p.add_argument("--done-when", choices=("controllers", "plants"), default="controllers",
+                   help="controllers: every step answered; plants: every plant finished (a controller may be starved)")
     args = p.parse_args(argv)
 
     from usv_formation_control.orchestrator import GraphWatcher, RunError, plan_run
@@ -62,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
                 if done // 50 != last // 50 or done >= steps:
                     print(f"progress {done}/{steps} {now - t_start:.2f}", flush=True)
                 last, last_change = done, now
-            if done >= steps:
-                print(f"done {now - t_start:.2f}", flush=True)
+            plants_done = all(ros.status.get(f"{v.id}/plant", {}).get("state") == "finished"
+                              for v in scenario.vessels)
+            if done >= steps or (args.done_when == "plants" and plants_done):
+                print(f"done {now - t_start:.2f} steps {done}/{steps}", flush=True)
                 return 0
             if now - last_change > args.timeout_s:
                 print(f"error: no progress for {args.timeout_s:.0f} s: {ros.describe_progress()}", flush=True)

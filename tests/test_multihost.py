@@ -158,3 +158,15 @@ def test_realtime_with_a_delayed_lossy_link_degrades_gracefully(testnet, tmp_pat
     assert "CMD_LOST" not in {vals.get("watchdog_state") for _, vals in view.status["usv2/plant"]}
     assert lost_episodes >= 1 or "LEADER_LOST" in degraded, (
         "the degraded link should show on status (plant CMD_LOST or follower LEADER_LOST)")
+
+
+@pytest.mark.xfail(strict=True, reason="orchestrator.plan_run does not pass the run's mode to leader_config / "
+                   "follower_config, so `run --realtime` controllers run their lockstep logic; when this passes, "
+                   "remove the workaround in netns_harness.Formation and this marker")
+def test_realtime_plan_gives_the_controllers_the_realtime_mode(tmp_path):
+    from usv_formation_control import orchestrator as orch
+
+    plan = orch.plan_run(load_scenario(CASE1, []), tmp_path, realtime=True)
+    for n in plan.nodes:
+        if n.role in ("controller", "plant"):
+            assert "mode: realtime" in n.params_yaml, n.name
