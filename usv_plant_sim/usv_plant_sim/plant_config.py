@@ -109,6 +109,11 @@ class PlantNodeConfig:
     command_timeout_s: float = _f(
         0.5, "lockstep: wall time without the awaited thrust before a warning; "
         "realtime: watchdog that zeroes the thrust", "s", 1e-3, 3600.0)
+    lockstep_timeout_s: float = _f(
+        2.0, "lockstep: steady time without the current step's thrust after which the controller counts "
+        "as dead and the plant steps with the watchdog output (issue 5)", "s", 1e-3, 3600.0)
+    command_ramp_s: float = _f(
+        1.0, "watchdog: duration of the linear ramp of the latest thrust to zero after a loss", "s", 0.0, 3600.0)
     start_when_matched: bool = _f(
         True, "Start (publish step 0) once odom and thrust are matched; false: wait for ~/start")
     expected_odom_subscribers: int = _f(1, "Matched odom subscriptions needed before starting", "1", 0, 1000)

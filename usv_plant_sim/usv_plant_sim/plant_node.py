@@ -42,13 +42,16 @@ publisher (polled on the steady clock); otherwise it waits for ``~/start`` (or
 published the last sample, and keeps spinning so that recorders receive everything.
 
 Parameters: the fields of ``PlantNodeConfig`` (see ``plant_config.py``), declared with
-units and ranges, plus the node's fault parameters ``lockstep_timeout_s`` (2.0 s) and
-``command_ramp_s`` (1.0 s); ``dry_run:=true`` declares and logs them, then exits 0.
+units and ranges (the fault parameters ``lockstep_timeout_s`` and ``command_ramp_s``
+included); ``dry_run:=true`` declares and logs them, then exits 0.
+
+Speed: messages travel as CDR bytes (``usv_formation_msgs_py.cdr``: raw thrust
+subscription, raw publishing of the same bytes ``conversions`` would give), and ``main``
+spins the EventsExecutor where rclpy has it (``usv_formation_msgs_py.executor``).
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -58,7 +61,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from usv_formation_msgs_py import conversions, qos, services, topics, validation
+from usv_formation_msgs_py import cdr, conversions, qos, services, topics, validation
+from usv_formation_msgs_py.executor import spin_node
 from usv_formation_msgs_py.parameters import ParameterError, declare_dataclass, format_params, resolve_vessel_id
 
 from usv_formation_msgs_py.frames import time_to_ns
@@ -70,23 +74,14 @@ from .plant_config import PlantNodeConfig
 NODE_KIND = "plant"
 SUPERVISE_PERIOD_S = 0.02
 """Steady-clock period of the start poll, the lockstep stall check and the status heartbeat."""
-LOCKSTEP_TIMEOUT_S = 2.0
+LOCKSTEP_TIMEOUT_S = PlantNodeConfig.lockstep_timeout_s
 """Default steady time [s] without the current step's command after which a lockstep plant
 treats its controller as dead and steps with the watchdog output (issue 5)."""
-COMMAND_RAMP_S = 1.0
+COMMAND_RAMP_S = PlantNodeConfig.command_ramp_s
 """Default duration [s] of the watchdog's linear ramp of the latest command to zero."""
 THRUST_MAGNITUDE_TOLERANCE = 1e300
 """Only absurd magnitudes are rejected as ``limits``: a finite command beyond the limits is
 clamped by the plant (the controller's clamp is the limit, the plant's the last word)."""
-
-
-def _declare_float(node: Node, name: str, default: float, description: str) -> float:
-    """A node-level float parameter [s] that must be finite and > 0 (ParameterError otherwise)."""
-    from rcl_interfaces.msg import ParameterDescriptor
-    value = node.declare_parameter(name, float(default), ParameterDescriptor(description=description)).value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ParameterError(f"parameter {name!r} must be a finite number >= 0 [s], got {value!r}")
-    return float(value)
 
 
 MAX_CATCH_UP = 25
@@ -98,15 +93,9 @@ class PlantNode(Node):
 
     def __init__(self, node_name: str = "plant", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        # Declared before the dataclass, whose unknown-parameter check skips declared ones.
-        self.lockstep_timeout_s = _declare_float(
-            self, "lockstep_timeout_s", LOCKSTEP_TIMEOUT_S,
-            "lockstep: steady time [s] without the current step's thrust before stepping with the watchdog output")
-        self.command_ramp_s = _declare_float(
-            self, "command_ramp_s", COMMAND_RAMP_S, "watchdog: ramp of the latest thrust to zero after a loss [s]")
-        if self.lockstep_timeout_s == 0:
-            raise ParameterError("parameter 'lockstep_timeout_s' must be > 0 [s]")
         self.config: PlantNodeConfig = declare_dataclass(self, PlantNodeConfig)
+        self.lockstep_timeout_s = self.config.lockstep_timeout_s
+        self.command_ramp_s = self.config.command_ramp_s
         self.vessel_id = resolve_vessel_id(self, self.config.vessel_id)
         if self.config.dry_run:
             self.get_logger().info(
@@ -121,6 +110,8 @@ class PlantNode(Node):
         self.message = "waiting for start"
         self.ignored_commands = 0
         self.nonfinite_commands = 0
+        self.malformed_commands = 0
+        """Thrust messages that are not a WrenchStamped (CdrError); also counted as ``thrust_rejected_shape``."""
         self.applied_tau = np.zeros(2)
         self.watchdog_tripped = False
         self.thrust_filter = ThrustFilter(self.plant.limits, tolerance=THRUST_MAGNITUDE_TOLERANCE)
@@ -135,6 +126,11 @@ class PlantNode(Node):
         self._stall_warned_step = -1
         self._last_status_wall = -float("inf")
         self._last_status_key: tuple | None = None
+        # Fixed parts of the outgoing messages, built once (cdr: precompiled layouts).
+        base_link = topics.base_link(self.vessel_id)
+        self._odom_codec = cdr.odometry_codec(topics.WORLD_FRAME, base_link)
+        self._base_link = base_link
+        self._status_name = conversions.status_name(self.vessel_id, NODE_KIND)
 
         self.odom_pub = self.create_publisher(conversions.Odometry, topics.ODOM_RELATIVE, qos.DATA)
         self.disturbance_pub = self.create_publisher(
@@ -144,7 +140,7 @@ class PlantNode(Node):
         self.clock_pub = (self.create_publisher(conversions.Clock, topics.CLOCK, qos.CLOCK_PUBLISHER)
                           if cfg.publish_clock else None)
         self.thrust_sub = self.create_subscription(
-            conversions.WrenchStamped, topics.THRUST_RELATIVE, self._on_thrust, qos.DATA)
+            conversions.WrenchStamped, topics.THRUST_RELATIVE, self._on_thrust, qos.DATA, raw=True)
         self.start_srv = self.create_service(
             services.StartService, topics.START_SERVICE_RELATIVE, self._on_start_service)
 
@@ -195,12 +191,12 @@ class PlantNode(Node):
 
     def _publish_sample(self) -> None:
         """Publish odom, disturbance (and /clock) of the current step; finish at duration_s."""
-        p, vid, stamp = self.plant, self.vessel_id, self.stamp_ns
-        self.odom_pub.publish(conversions.state_to_odometry(None, p.state, vid, stamp_ns=stamp))
-        self.disturbance_pub.publish(
-            conversions.disturbance_to_wrench(None, p.disturbance_now(), vid, stamp_ns=stamp))
+        p, stamp = self.plant, self.stamp_ns
+        # The bytes of conversions.state_to_odometry / disturbance_to_wrench / clock_msg (test_cdr).
+        self.odom_pub.publish(self._odom_codec.encode_state(stamp, p.state))
+        self.disturbance_pub.publish(cdr.encode_disturbance(stamp, self._base_link, p.disturbance_now()))
         if self.clock_pub is not None:
-            self.clock_pub.publish(conversions.clock_msg(None, stamp_ns=stamp))
+            self.clock_pub.publish(cdr.encode_clock(stamp))
         if self.final_step is not None and p.k >= self.final_step:
             self.state = "finished"
             self.message = f"finished at step {p.k} (t = {p.t} s)"
@@ -230,8 +226,17 @@ class PlantNode(Node):
         self._last_command_wall = now
         return True
 
-    def _on_thrust(self, msg) -> None:
-        stamp_ns, tau = conversions.wrench_to_thrust(msg)
+    def _on_thrust(self, data: bytes) -> None:
+        try:
+            stamp_ns, tau = cdr.decode_thrust(data)
+        except cdr.CdrError as exc:
+            # Not a WrenchStamped: counted (as a 'shape' rejection too), never applied.
+            self.malformed_commands += 1
+            f = self.thrust_filter
+            f.accept(None, None)
+            if f.should_log(f.last_reason, time.monotonic()):
+                self.get_logger().warning(f"undecodable thrust message ({exc}); " + f.log_line(f.last_reason))
+            return
         if self.state != "running":
             self.ignored_commands += 1
             return
@@ -327,6 +332,7 @@ class PlantNode(Node):
             "last_command_age_s": -1.0 if age is None else float(age),
             "ignored_commands": int(self.ignored_commands),
             "nonfinite_commands": int(self.nonfinite_commands),
+            "malformed_commands": int(self.malformed_commands),
             "tau_u_applied": float(self.applied_tau[0]),
             "tau_r_applied": float(self.applied_tau[1]),
             "watchdog": "tripped" if self.watchdog_tripped else "ok",
@@ -360,9 +366,8 @@ class PlantNode(Node):
             self.message = (f"waiting for start: odom {self.odom_pub.get_subscription_count()}/"
                             f"{self.config.expected_odom_subscribers} subscribers, thrust "
                             f"{self.thrust_sub.get_publisher_count()}/1 publishers")
-        self.status_pub.publish(conversions.status_to_msg(
-            None, self.vessel_id, NODE_KIND, self.level, self.message, self.status_values(),
-            stamp_ns=self.stamp_ns))
+        self.status_pub.publish(cdr.encode_status(
+            self.stamp_ns, self._status_name, self.level, self.message, self.vessel_id, self.status_values()))
 
 
 def main(args: list[str] | None = None) -> int:
@@ -373,7 +378,7 @@ def main(args: list[str] | None = None) -> int:
         node = PlantNode()
         if node.config.dry_run:
             return 0
-        rclpy.spin(node)
+        spin_node(node)  # EventsExecutor where available; a signal shuts the context down
     except ParameterError as exc:
         print(f"plant_node: {exc}", file=sys.stderr)
         return 2

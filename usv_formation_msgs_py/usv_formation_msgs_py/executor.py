@@ -1,0 +1,114 @@
+"""The executor every node of the graph spins: rclpy's EventsExecutor where it exists.
+
+Measured here (bench/bench_distributed.py, rclpy 7.1.6 wheels): a ping-pong between two
+nodes costs about 0.4 ms of CPU per callback with ``SingleThreadedExecutor`` (it rebuilds
+its wait set in Python on every ``spin_once``) and about 35 us with
+``rclpy.experimental.EventsExecutor`` (C++). The EventsExecutor was backported to Jazzy in
+rclpy 7.1.4; on older rclpy (or with ``USV_FORMATION_EXECUTOR=single``) this module falls
+back to ``SingleThreadedExecutor``.
+
+What the EventsExecutor of this rclpy does and does not do (checked, see the bench):
+
+- timers (steady and ROS clocks), services, one-argument subscription callbacks, raw
+  subscriptions (``raw=True``: bytes), destroying a subscription while spinning,
+  ``wait_for_all_acked``: work; an exception in a callback propagates out of
+  ``spin_once`` (after a ``[FATAL]`` log line);
+- ``spin()`` busy-loops at 100 % CPU and ignores SIGTERM: never call it; :func:`spin`
+  here is a ``spin_once`` loop;
+- subscription callbacks that take the message info (two arguments) fail with
+  ``SystemError: null argument to internal routine``: a node that needs the info (the
+  recorder) uses ``SingleThreadedExecutor`` or its own wait set.
+
+Signals: :class:`StopRequest` replaces SIGINT/SIGTERM handlers with ones that set a flag
+(a second signal raises KeyboardInterrupt) and :func:`spin` returns when it is set, so no
+exception is raised inside a callback (which the EventsExecutor would log as ``[FATAL]``).
+With rclpy's own signal handlers (the default of ``rclpy.init``), a signal shuts the
+context down and ``spin_once`` raises ``ExternalShutdownException`` as before.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from typing import Any, Callable
+
+import rclpy
+from rclpy.executors import Executor, SingleThreadedExecutor
+
+try:  # rclpy >= 7.1.4 (Jazzy backport); missing on older rclpy
+    from rclpy.experimental import EventsExecutor as _EventsExecutor
+except ImportError:  # pragma: no cover (depends on the installed rclpy)
+    _EventsExecutor = None
+
+EXECUTOR_ENV = "USV_FORMATION_EXECUTOR"
+"""``events`` (default where available) or ``single``: which executor :func:`make_executor` builds."""
+KINDS = ("events", "single")
+EVENTS_AVAILABLE = _EventsExecutor is not None
+
+
+def executor_kind(kind: str | None = None) -> str:
+    """The kind :func:`make_executor` builds: ``kind``, else ``$USV_FORMATION_EXECUTOR``, else
+    ``events`` if this rclpy has it; ``single`` whenever the EventsExecutor is missing."""
+    chosen = kind or os.environ.get(EXECUTOR_ENV, "") or "events"
+    if chosen not in KINDS:
+        raise ValueError(f"executor kind must be one of {KINDS}, got {chosen!r} (from ${EXECUTOR_ENV}?)")
+    return "events" if chosen == "events" and EVENTS_AVAILABLE else "single"
+
+
+def make_executor(context: Any = None, kind: str | None = None) -> Executor:
+    """An EventsExecutor (see :func:`executor_kind`) or a SingleThreadedExecutor on ``context``."""
+    if executor_kind(kind) == "events":
+        return _EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handlers that ask the spin loop to return (``requested``); a second
+    signal raises KeyboardInterrupt (for a loop that does not return, e.g. a long drain)."""
+
+    def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        self.requested = False
+        self.signum: int | None = None
+        for s in signals:
+            signal.signal(s, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.signum = signum
+
+    def __call__(self) -> bool:
+        return self.requested
+
+
+def spin(executor: Executor, context: Any = None, stop: Callable[[], bool] | None = None,
+         timeout_sec: float = 0.1) -> None:
+    """``spin_once`` until the context shuts down or ``stop()`` is true (checked at least
+    every ``timeout_sec`` [s]). Use this instead of ``executor.spin()``."""
+    spin_once = executor.spin_once
+    if stop is None:
+        while rclpy.ok(context=context):
+            spin_once(timeout_sec=timeout_sec)
+        return
+    while not stop() and rclpy.ok(context=context):
+        spin_once(timeout_sec=timeout_sec)
+
+
+def spin_node(node: Any, stop: Callable[[], bool] | None = None, kind: str | None = None,
+              timeout_sec: float = 0.1) -> None:
+    """:func:`make_executor` on the node's context, add the node, :func:`spin`; the executor is
+    shut down on return (the node is not destroyed)."""
+    executor = make_executor(context=node.context, kind=kind)
+    executor.add_node(node)
+    try:
+        spin(executor, node.context, stop, timeout_sec)
+    finally:
+        try:
+            executor.remove_node(node)
+        except Exception:  # noqa: BLE001 (context already shut down)
+            pass
+
+
+__all__ = ["EVENTS_AVAILABLE", "EXECUTOR_ENV", "KINDS", "StopRequest", "executor_kind", "make_executor",
+           "spin", "spin_node"]
