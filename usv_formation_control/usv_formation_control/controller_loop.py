@@ -57,7 +57,7 @@ from usv_formation_msgs_py.frames import step_of
 from usv_plant_sim.sample_filter import ReferenceFilter, SampleFilter
 from usv_plant_sim.vessel_model import dead_reckon
 
-from .degraded_modes import HOLD, TRACK, ZERO_THRUST, DegradedModes, FreshCounter
+from .degraded_modes import HOLD, OK, TRACK, ZERO_THRUST, DegradedModes, FreshCounter
 from .follower import FollowerOutput
 from .leader import LeaderOutput
 from .node_config import FollowerNodeConfig, LeaderNodeConfig, stamp_of_step
@@ -419,7 +419,11 @@ class FollowerLoop(_LoopBase):
     def on_reference(self, now: float, stamp_ns: int, frame: np.ndarray, quaternion: Any, source: int
                      ) -> list[StepCommand]:
         accepted = self._on_grid(stamp_ns) and self.reference_filter.accept(stamp_ns, frame, quaternion)
-        self.reference.fresh.update(self._t(stamp_ns, now) if accepted else now, accepted)
+        # Fresh = valid and not older than the leader timeout next to the own time: a leader
+        # that comes back works off its backlog first, and that must not count as back.
+        own = self.own.latest
+        late = own is not None and (own.stamp_ns - stamp_ns) * 1e-9 > self.config.degraded.leader_timeout_s
+        self.reference.fresh.update(self._t(stamp_ns, now) if accepted else now, accepted and not late)
         if not accepted:
             return []
         # A late sample (k < next_k) is kept too: it is the newest to carry forward.
@@ -538,7 +542,10 @@ class FollowerLoop(_LoopBase):
             self.last_tau = np.zeros(2)
             return StepCommand(k, stamp_ns, self.last_tau, None, verdict.mode, ZERO_THRUST, verdict.reason,
                                extrapolated=tuple(carried), changed=verdict.changed, source=source)
-        if self.needs_reset:
+        if self.needs_reset or (verdict.changed and verdict.mode == OK):
+            # Back to the formation (or to power): rejoin through the paper's transition
+            # (section 3.1) from where the vessel is, as at t = 0, instead of a step in the
+            # tracking error after the hold path.
             self._restart(state, k)
         reference = formation if verdict.action == TRACK else verdict.reference
         t0 = time.perf_counter()

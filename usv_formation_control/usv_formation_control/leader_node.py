@@ -202,9 +202,12 @@ class ControllerNodeBase(Node):
     def publish_commands(self, commands: list[StepCommand]) -> None:
         for cmd in commands:
             if cmd.changed:
-                log = self.get_logger()
-                (log.info if cmd.mode == "OK" else log.warning)(
-                    f"step {cmd.k}: {cmd.mode}" + (f" ({cmd.reason})" if cmd.reason else ""))
+                text = f"step {cmd.k}: {cmd.mode}" + (f" ({cmd.reason})" if cmd.reason else "")
+                # One severity per call site: rclpy refuses a call site whose severity changes.
+                if cmd.mode == "OK":
+                    self.get_logger().info(text)
+                else:
+                    self.get_logger().warning(text)
             if cmd.output is None:
                 self.publish_degraded(cmd)
             else:
