@@ -20,12 +20,11 @@ import random
 import subprocess
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
-import process_markers
 import pytest
+from conftest import marker_pids
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -40,7 +39,6 @@ pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = Path(sys.executable).parent / "usv-formation"
-MARKER = "USV_FORMATION_FAULT_MARKER"
 H = 0.2
 LIMITS = ThrustLimits()
 
@@ -190,85 +188,6 @@ def test_realtime_watchdog_ramps_and_nan_does_not_refresh(ros):
 # --- the orchestrator: heartbeats, enclaves, malformed scenarios -------------------------------
 
 CASE1 = ROOT / "scenarios" / "case1_sinusoid.yaml"
-
-
-def marker_pids(marker: str) -> list[int]:
-    return process_markers.marker_pids(MARKER, marker)
-
-
-class Run:
-    """``usv-formation run`` as a subprocess in its own session with its own marker; killed on close."""
-
-    def __init__(self, scenario: Path, out: Path, *args: str) -> None:
-        self.marker = uuid.uuid4().hex
-        self.stopped: list[int] = []
-        env = dict(os.environ, **{MARKER: self.marker}, PYTHONUNBUFFERED="1")
-        self.stderr_path = out.with_suffix(".stderr")
-        with open(out.with_suffix(".stdout"), "wb") as so, open(self.stderr_path, "wb") as se:
-            self.proc = subprocess.Popen(
-                [str(CLI), "run", str(scenario), "--out", str(out), "--domain-id", str(random.randint(100, 200)),
-                 *args], env=env, stdout=so, stderr=se, stdin=subprocess.DEVNULL, start_new_session=True)
-
-    def stderr(self) -> str:
-        return self.stderr_path.read_text(errors="replace")
-
-    def wait_for(self, cond, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if self.proc.poll() is not None:
-                raise AssertionError(f"run ended ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}")
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}:\n{self.stderr()}")
-            time.sleep(0.05)
-
-    def node_pid(self, executable: str, namespace: str) -> int | None:
-        for pid in marker_pids(self.marker):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if any(c.endswith(executable.encode()) for c in cmd) and f"__ns:=/{namespace}".encode() in cmd:
-                return pid
-        return None
-
-    def children_gone(self, timeout: float = 30.0) -> list[int]:
-        deadline = time.monotonic() + timeout
-        left = marker_pids(self.marker)
-        while left and time.monotonic() < deadline:
-            time.sleep(0.1)
-            left = marker_pids(self.marker)
-        return left
-
-    def close(self) -> None:
-        import signal
-
-        for pid in self.stopped:  # never leave a stopped process behind
-            try:
-                os.kill(pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(timeout=10)
-        for pid in marker_pids(self.marker):
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-
-
-@pytest.fixture
-def runs():
-    started: list[Run] = []
-
-    def start(*args, **kw) -> Run:
-        r = Run(*args, **kw)
-        started.append(r)
-        return r
-
-    yield start
-    for r in started:
-        r.close()
 
 
 def test_enclave_path_is_filled_per_child():

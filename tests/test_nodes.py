@@ -212,7 +212,7 @@ class Driver(Node):
     def __init__(self, ctx, ids) -> None:
         super().__init__("driver", context=ctx, enable_rosout=False, start_parameter_services=False)
         self.odom = {v: self.create_publisher(cv.Odometry, topics.odom(v), qos.DATA) for v in ids}
-        self.ref = self.create_publisher(cv.MultiDOFJointTrajectory, topics.FORMATION_REFERENCE, qos.DATA)
+        self.ref = self.create_publisher(cv.MultiDOFJointTrajectory, topics.FORMATION_REFERENCE, qos.REFERENCE)
         self.thrust: list[tuple[int, np.ndarray]] = []
         self.create_subscription(cv.WrenchStamped, topics.thrust("usv1"),
                                  lambda m: self.thrust.append(cv.wrench_to_thrust(m)), qos.DATA)

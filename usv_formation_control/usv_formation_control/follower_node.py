@@ -76,7 +76,7 @@ class FollowerNode(ControllerNodeBase):
         deep = _input_qos()
         self.odom_sub = self._subscription(cv.Odometry, topics.ODOM_RELATIVE, self._on_own, deep)
         self.reference_sub = self._subscription(cv.MultiDOFJointTrajectory, topics.FORMATION_REFERENCE,
-                                                self._on_reference, deep)
+                                                self._on_reference, qos.REFERENCE)
         self.neighbour_subs = [
             self._subscription(cv.Odometry, topics.odom(n), lambda msg, n=n: self._on_neighbour(n, msg), deep)
             for n in cfg.neighbours]

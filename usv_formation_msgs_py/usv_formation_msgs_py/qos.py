@@ -8,6 +8,12 @@
   is in flight, so 50 is far more than needed while still bounding memory when a
   subscriber (the recorder) falls behind for ~10 s of a 5 Hz realtime run. VOLATILE: a
   late joiner must not receive stale states as if they were new.
+- Formation reference: as data, but TRANSIENT_LOCAL with the last ``REFERENCE_DEPTH``
+  samples kept by the leader's writer. The leader runs ahead of the followers in lockstep
+  (it waits only for its own plant), so a follower that joins late (a respawn) would
+  otherwise never see the references of the steps it still has to compute. Receiving old
+  references is harmless: a follower uses them only for the step of their own stamp (and
+  does not count them as fresh, ``controller_loop``).
 - Status: RELIABLE depth 10. It is low rate (~1 Hz) and a reader only needs the latest.
 - /clock: the publisher is RELIABLE depth 10 (what rosbag2 play and simulators offer); a
   reliable writer matches both the best-effort depth-1 subscription that ``use_sim_time``
@@ -27,7 +33,18 @@ DATA = QoSProfile(
     depth=DATA_DEPTH,
     durability=DurabilityPolicy.VOLATILE,
 )
-"""odom, thrust, virtual_odom, disturbance, formation reference (publishers and subscribers)."""
+"""odom, thrust, virtual_odom, disturbance (publishers and subscribers)."""
+
+REFERENCE_DEPTH = 1000
+"""Formation references the leader's writer keeps for late joiners: 200 s at h = 0.2 s."""
+
+REFERENCE = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=REFERENCE_DEPTH,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""/formation/reference (the leader's publisher and the followers' subscriptions)."""
 
 STATUS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
