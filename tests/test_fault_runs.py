@@ -383,3 +383,42 @@ def test_respawned_follower_is_reported_and_a_second_kill_aborts(tmp_path, runs)
     for topic, _log_ns, _msg in rosbags_messages(out / "bag"):
         n[topic] = n.get(topic, 0) + 1
     assert n["/usv0/thrust"] > n["/usv1/thrust"] > 0
+
+
+def test_respawned_follower_joins_late_and_rejoins_the_formation(tmp_path, runs):
+    """A respawned follower starts from the state its vessel is in (``joined_at_step``), gets
+    the references of the steps it still has to compute (transient_local reference), and
+    converges back into formation: its position error over the last 15 s (computed here
+    from the recorded odometry) is within the issue-2 steady-state bound of 0.5 m. It
+    rejoins through the paper's transition (virtual USV from where the vessel is), which
+    takes about as long as the transition at t = 0 (40 s for Case I), so the run lasts 90 s."""
+    out = tmp_path / "run"
+    duration = 90.0
+    run = runs(CASES["case1_sinusoid"], out, "--set", f"duration_s={duration}", "--on-failure", "respawn")
+    run.wait_progress(30, timeout=180)
+    pid = run.node_pid("follower_node", "usv1")
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    code = run.wait(timeout=300)
+    err = run.stderr()
+    assert "restarted usv1_follower" in err, err
+    assert code == 1, err  # a failure happened (and was mended)
+    sc = load_scenario(CASES["case1_sinusoid"], [f"duration_s={duration}"])
+    odom: dict[str, dict[int, tuple[float, float, float]]] = {v: {} for v in VESSELS}
+    joined, last_mode = None, None
+    for topic, _log, msg in rosbags_messages(out / "bag"):
+        vid = topic.split("/")[1]
+        k = round(stamp_ns(msg) / (sc.control_period_s * 1e9))
+        if topic == f"/{vid}/odom":
+            odom[vid][k] = (msg.pose.pose.position.x, msg.pose.pose.position.y, yaw(msg.pose.pose.orientation))
+        elif topic == "/usv1/status":
+            for s in msg.status:
+                values = {kv.key: kv.value for kv in s.values}
+                if s.name == "usv1/controller" and values.get("state") == "running":
+                    joined = values.get("joined_at_step", joined)
+                    last_mode = values["degraded"]
+    assert joined is not None and int(joined) > 0.3 * sc.steps
+    assert last_mode == "OK"
+    errors = position_errors(sc, odom, "usv1")
+    tail = [e for k, e in errors.items() if k * sc.control_period_s >= duration - 15.0]
+    assert tail and max(tail) < 0.5, max(tail)

@@ -252,7 +252,7 @@ def plan_run(scenario: Scenario, out: Path, realtime: bool = False, start_when_m
         nodes.append(NodeLaunch(f"{v.id}_{nc.NODE_PLANT}", "usv_plant_sim", "plant_node", f"/{v.id}", nc.NODE_PLANT,
                                 "plant", v.id, dataclass_to_params_yaml({plant[v.id]: cfg})))
     for v in sc.vessels:
-        cfg = nc.leader_config(sc) if v.role == "leader" else nc.follower_config(sc, v.id)
+        cfg = nc.leader_config(sc, mode=mode) if v.role == "leader" else nc.follower_config(sc, v.id, mode=mode)
         name = _ctrl_name(v.role)
         nodes.append(NodeLaunch(f"{v.id}_{name}", "usv_formation_control", f"{name}_node", f"/{v.id}", name,
                                 "controller", v.id, dataclass_to_params_yaml({ctrl[v.id]: cfg})))
