@@ -278,14 +278,6 @@ class Formation:
             argv = shlex.split(line)
             name = Path(argv[argv.index("--params-file") + 1]).stem
             self.argv[name] = argv + self.extra_args.get(name, [])
-        self.workarounds: list[str] = []
-        if realtime:
-            # orchestrator.plan_run does not pass the run's mode to the controller configs yet
-            # (their ``mode`` defaults to lockstep): give it to them here, and say so.
-            for n in self.plan.nodes:
-                if n.role == "controller" and "mode: lockstep" in n.params_yaml:
-                    self.argv[n.name] += ["-p", "mode:=realtime"]
-                    self.workarounds.append(f"{n.name}: -p mode:=realtime (the plan says lockstep)")
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs = self.out / "logs"
         self.operator: subprocess.Popen | None = None
@@ -337,6 +329,12 @@ class Formation:
         if self.operator.returncode != 0:
             raise AssertionError(f"operator failed ({self.operator.returncode}):\n" + "\n".join(lines[-20:]))
         return lines
+
+    @staticmethod
+    def bad_exits(codes: dict[str, int]) -> dict[str, int]:
+        """Exit codes the orchestrator would complain about: the recorder must exit 0 (its bag
+        finished), the others 0 or killed by the SIGINT they were sent (orchestrator._check_exit_codes)."""
+        return {n: c for n, c in codes.items() if c != 0 and not (n != "recorder" and c == -signal.SIGINT)}
 
     def stop(self, grace_s: float = 10.0) -> dict[str, int]:
         """SIGINT in the orchestrator's order (controllers, relays, plants, recorder); exit codes."""

@@ -129,7 +129,7 @@ def run_formation(net: nh.TestNet, out: Path, overrides: list[str], realtime: bo
 
 def test_lockstep_case1_across_namespaces_equals_sim(testnet, tmp_path):
     sc, f, lines, codes, times = run_formation(testnet, tmp_path / "run", ["duration_s=40"], realtime=False)
-    assert all(c == 0 for c in codes.values()), (codes, lines)
+    assert nh.Formation.bad_exits(codes) == {}, (codes, lines)
     # Every vessel's traffic crossed its veth: at least its 200 odometry samples (~0.7 kB each).
     for v in VESSELS:
         assert testnet.link_bytes(v) > sc.steps * 700, (v, testnet.link_bytes(v))
@@ -152,7 +152,7 @@ def degraded_run(testnet: nh.TestNet, tmp_path: Path, extra_env: dict[str, str] 
     shaper = testnet.hosts[DEGRADED].shaper
     assert shaper == ("netem" if use_netem else "relay"), (shaper, why)
     # Nothing crashed: every node ran to the end and stopped on SIGINT with exit 0.
-    assert all(c == 0 for c in codes.values()), (codes, lines)
+    assert nh.Formation.bad_exits(codes) == {}, (codes, lines)
     for name in codes:
         text = f.log(name).read_text(errors="replace")
         assert "Traceback" not in text, (name, text[-2000:])
@@ -218,10 +218,9 @@ def test_realtime_lossy_link_with_fast_heartbeats_holds_the_formation(testnet, t
         assert s["error_max_after_m"] <= STEADY_BOUND_M, (v, summary)
 
 
-@pytest.mark.xfail(strict=True, reason="orchestrator.plan_run does not pass the run's mode to leader_config / "
-                   "follower_config, so `run --realtime` controllers run their lockstep logic; when this passes, "
-                   "remove the workaround in netns_harness.Formation and this marker")
 def test_realtime_plan_gives_the_controllers_the_realtime_mode(tmp_path):
+    """The nodes these tests start run the plan's params: `run --realtime` must put controllers in
+    realtime mode too (it did not before cf4d708; the realtime tests here rely on it)."""
     from usv_formation_control import orchestrator as orch
 
     plan = orch.plan_run(load_scenario(CASE1, []), tmp_path, realtime=True)

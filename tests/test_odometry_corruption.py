@@ -73,7 +73,7 @@ def run_corrupted(net: nh.TestNet, out: Path, duration_s: float, realtime: bool,
     f.start_operator(domain, ignore=[f"/{VESSEL}/odom: /{VESSEL}/follower "], done_when=done_when)
     lines = f.wait_done(duration_s + 240)
     codes = f.stop()
-    assert all(c == 0 for c in codes.values()), (codes, lines)
+    assert nh.Formation.bad_exits(codes) == {}, (codes, lines)
     for name in codes:
         text = f.log(name).read_text(errors="replace")
         assert "Traceback" not in text, (name, text[-3000:])
@@ -115,6 +115,10 @@ def test_lockstep_mixed_garbage_is_rejected_and_changes_nothing(local, tmp_path)
     statuses = follower_statuses(view)
     assert_counted(statuses, stats)
     assert {vals.get("degraded") for _, vals in statuses if vals.get("state") == "running"} == {"OK"}
+    # Every step answered by the MPC from the true sample: a rejected copy must not take a step
+    # whose true sample is already in (waiting for the reference or the neighbours).
+    held = sorted({int(vals["step"]) for _, vals in statuses if vals.get("action") and "step" in vals})
+    assert held == [], f"{len(held)} steps answered without the MPC (held command), first {held[:8]}"
     # usv2 got usv1's true odometry: nothing to reject.
     assert counters(view.status["usv2/controller"]).get("rejected_samples", 0) == 0
     # The garbage changed nothing: the run is the in-process simulation.
