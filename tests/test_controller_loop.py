@@ -264,20 +264,34 @@ def test_realtime_late_inputs_are_extrapolated_after_the_wait():
     assert out[0].tau.tolist() == exp.tolist()
 
 
-def test_realtime_stale_own_odometry_gives_zero_thrust_on_the_grid():
+def test_realtime_stale_own_odometry_is_reported_and_bad_samples_get_zero_thrust():
     f = Formation(mode="realtime")
     fid = "usv1"
     loop = f.followers[fid]
     cfg = loop.config
-    run_until_leader_dies(f, 5)
-    arrival = 0.0  # steps 0..4 arrived at now = 0
-    assert loop.on_timer(arrival + cfg.degraded.odom_timeout_s) == []  # not yet stale
-    out = loop.on_timer(arrival + cfg.degraded.odom_timeout_s + 0.05)
-    assert len(out) == 1 and out[0].mode == OWN_ODOM_STALE and not np.any(out[0].tau)
-    k_est = 4 + round((cfg.degraded.odom_timeout_s + 0.05) / f.h)
-    assert out[0].k == k_est
-    assert loop.on_timer(arrival + cfg.degraded.odom_timeout_s + 0.06) == []  # once per grid step
-    assert loop.on_timer(arrival + cfg.degraded.odom_timeout_s + 0.05 + f.h)[0].k == k_est + 1
+    run_until_leader_dies(f, 5)  # steps 0..4 arrived at steady time 0
+    timeout = cfg.degraded.odom_timeout_s
+    assert loop.on_timer(timeout) == []  # not yet stale
+    # Nothing arrives: OWN_ODOM_STALE is said once, without a thrust (no stamp to answer).
+    out = loop.on_timer(timeout + 0.05)
+    assert len(out) == 1 and out[0].mode == OWN_ODOM_STALE and out[0].tau is None and out[0].changed
+    assert loop.on_timer(timeout + 0.3) == []
+    # Garbage arrives on the grid where the plant can be: answered with its stamp, zero thrust.
+    bad = f.states()[fid].copy()
+    bad[3] = math.nan
+    now = timeout + 0.4
+    k = 4 + int(now / f.h)  # the plant's step by now
+    out = loop.on_own(now, stamp(k, f.h), bad)
+    assert len(out) == 1 and out[0].k == k and out[0].action == "zero_thrust" and not np.any(out[0].tau)
+    assert loop.on_own(now, stamp(k, f.h), bad) == []  # answered once
+    assert loop.on_own(now, stamp(k + 5, f.h), bad) == []  # beyond where the plant can be
+    # A young gap (< odom_timeout_s) holds the last command instead.
+    g = Formation(mode="realtime")
+    run_until_leader_dies(g, 5)
+    lp = g.followers[fid]
+    last = lp.last_tau.copy()
+    out = lp.on_own(0.2, stamp(5, g.h), bad)
+    assert out[0].action == HOLD_COMMAND and out[0].tau.tolist() == last.tolist()
 
 
 def test_late_joiner_starts_from_its_first_state():

@@ -29,12 +29,14 @@ Ages are in the loop's time base: stamp time in lockstep (t_k minus the stamp of
 sample used: simulation time is what a lockstep run has, and the result stays
 deterministic), steady time in realtime (``now`` minus the sample's arrival). The leader
 runs the same machine with its leader input always fresh, so only ``OWN_ODOM_STALE`` can
-happen to it. Without an own state there is no MPC step: in lockstep, a rejected own
-sample stamped with the expected t_k is answered with the last command while the
-odometry is younger than ``degraded.odom_timeout_s``, and with zero thrust after; in
-realtime, ``on_timer`` sends zero thrust stamped on the estimated grid while the own
-odometry is stale. The MPC restarts from the measured state (``reset``) after zero thrust,
-so its increment limits start from what the plant really applied.
+happen to it. Without an own state there is no MPC step: a rejected own sample that
+still asks for an answer (lockstep: stamped with the expected t_k; realtime: on the grid
+and where the plant can be) is answered, with its stamp, with the last command while the
+odometry is younger than ``degraded.odom_timeout_s`` and with zero thrust after. With no
+sample at all (realtime) ``on_timer`` only reports ``OWN_ODOM_STALE``: there is no stamp
+to answer, and the plant's watchdog zeroes a thrust nobody renews. The MPC restarts from
+the measured state (``reset``) after zero thrust, so its increment limits start from what
+the plant really applied.
 
 Joining and time jumps: if the first accepted own sample is not step 0 (a respawned node),
 the controller starts from that state (``LeaderController.reset`` at that step,
@@ -57,7 +59,7 @@ from usv_formation_msgs_py.frames import step_of
 from usv_plant_sim.sample_filter import ReferenceFilter, SampleFilter
 from usv_plant_sim.vessel_model import dead_reckon
 
-from .degraded_modes import HOLD, OK, TRACK, ZERO_THRUST, DegradedModes, FreshCounter
+from .degraded_modes import HOLD, OK, OWN_ODOM_STALE, TRACK, ZERO_THRUST, DegradedModes, FreshCounter
 from .follower import FollowerOutput
 from .leader import LeaderOutput
 from .node_config import FollowerNodeConfig, LeaderNodeConfig, stamp_of_step
@@ -76,8 +78,9 @@ class StepCommand:
 
     k: int
     stamp_ns: int
-    tau: np.ndarray
-    """[tau_u N, tau_r N m] to publish (the node's ``guard_thrust`` still checks it)."""
+    tau: np.ndarray | None
+    """[tau_u N, tau_r N m] to publish (the node's ``guard_thrust`` still checks it); None:
+    a status only (realtime ``OWN_ODOM_STALE`` without a sample to answer)."""
     output: LeaderOutput | FollowerOutput | None
     """The controller's output; None when no MPC step ran (``action`` zero thrust or hold)."""
     mode: str
@@ -183,7 +186,6 @@ class _LoopBase:
         self.off_grid = 0
         """Samples rejected because their stamp is not on the control grid t_k = k h."""
         self._back: list[int] = []
-        self._stale_k = -1
 
     def _on_grid(self, stamp_ns: Any) -> bool:
         """A stamp t_k = k h exactly as the plant writes it; else counted in ``off_grid``.
@@ -252,15 +254,23 @@ class _LoopBase:
         self.modes.reset(0.0)
         self.started = False
         self.next_k = 0
-        self._stale_k = -1
 
     def _restart(self, state: np.ndarray, k: int) -> None:  # overridden
         raise NotImplementedError
 
-    def _expected_rejected(self, stamp_ns: Any) -> bool:
-        """lockstep: a rejected own sample stamped t_{next_k} still asks for an answer."""
-        return self.lockstep and self.started and isinstance(stamp_ns, int) \
-            and stamp_ns == stamp_of_step(self.next_k, self.h)
+    def _expected_rejected(self, stamp_ns: Any, now: float) -> bool:
+        """A rejected own sample that still asks for an answer: lockstep, stamped t_{next_k};
+        realtime, on the grid, not answered yet and not beyond where the plant can be (the
+        latest accepted step plus the steady time since, plus one)."""
+        if not (self.started and isinstance(stamp_ns, int) and not isinstance(stamp_ns, bool)):
+            return False
+        if self.lockstep:
+            return stamp_ns == stamp_of_step(self.next_k, self.h)
+        k = step_of(stamp_ns, self.h)
+        latest = self.own.latest
+        if latest is None or stamp_ns != stamp_of_step(k, self.h) or k < self.next_k:
+            return False
+        return k <= step_of(latest.stamp_ns, self.h) + int((now - latest.arrival) / self.h) + 1
 
     def _no_state_step(self, k: int, now: float, leader_age: float, leader_fresh: int) -> StepCommand:
         """A step without an own state: the last command while the odometry is young, zero after."""
@@ -279,19 +289,21 @@ class _LoopBase:
         self.last_tau = tau
         return StepCommand(k, stamp_ns, tau, None, out.mode, action, reason, changed=out.changed)
 
-    def _stale_commands(self, now: float, leader_age: float, leader_fresh: int) -> list[StepCommand]:
-        """realtime: zero thrust on the estimated grid while the own odometry is stale."""
+    def _stale_status(self, now: float, leader_age: float, leader_fresh: int) -> list[StepCommand]:
+        """realtime: no own odometry at all for ``odom_timeout_s`` -> ``OWN_ODOM_STALE``, said
+        once (a status without thrust: with no sample there is no stamp to answer, and the
+        plant's own watchdog zeroes a thrust nobody renews)."""
         latest = self.own.latest
-        if self.lockstep or not self.started or latest is None:
+        if self.lockstep or not self.started or latest is None or self.modes.mode == OWN_ODOM_STALE:
             return []
         if now - latest.arrival <= self.config.degraded.odom_timeout_s:
             return []
-        k = step_of(latest.stamp_ns, self.h) + int(round((now - latest.arrival) / self.h))
-        if k <= max(self._stale_k, self.next_k - 1):
-            return []
-        self._stale_k = k
-        cmd = self._no_state_step(k, now, leader_age, leader_fresh)
-        return [cmd]
+        out = self.modes.step(now, leader_age, now - latest.arrival, leader_fresh, self.own.fresh.count,
+                              latest.value, None)
+        self.needs_reset = True
+        k = max(self.next_k - 1, 0)
+        return [StepCommand(k, stamp_of_step(k, self.h), None, None, out.mode, ZERO_THRUST, out.reason,
+                            changed=out.changed)]
 
     # --- status -----------------------------------------------------------------------------
     @property
@@ -329,9 +341,10 @@ class LeaderLoop(_LoopBase):
     def on_own(self, now: float, stamp_ns: int, state: np.ndarray, quaternion: Any = None) -> list[StepCommand]:
         verdict = self._own_sample(now, stamp_ns, state, quaternion)
         if not verdict:
-            if self._expected_rejected(stamp_ns):
-                cmd = self._no_state_step(self.next_k, now, 0.0, self.config.degraded.fresh_required)
-                self.next_k += 1
+            if self._expected_rejected(stamp_ns, now):
+                k = step_of(stamp_ns, self.h)
+                cmd = self._no_state_step(k, now, 0.0, self.config.degraded.fresh_required)
+                self.next_k = k + 1
                 return [cmd]
             return []
         k = step_of(stamp_ns, self.h)
@@ -354,7 +367,7 @@ class LeaderLoop(_LoopBase):
                             compute_ms, changed=out.changed, source=result.source)]
 
     def on_timer(self, now: float) -> list[StepCommand]:
-        return self._stale_commands(now, 0.0, self.config.degraded.fresh_required)
+        return self._stale_status(now, 0.0, self.config.degraded.fresh_required)
 
 
 class FollowerLoop(_LoopBase):
@@ -406,9 +419,10 @@ class FollowerLoop(_LoopBase):
     def on_own(self, now: float, stamp_ns: int, state: np.ndarray, quaternion: Any = None) -> list[StepCommand]:
         verdict = self._own_sample(now, stamp_ns, state, quaternion)
         if not verdict:
-            if self._expected_rejected(stamp_ns):
-                cmd = self._no_state_step(self.next_k, now, *self._leader_age(stamp_ns, now))
-                self.next_k += 1
+            if self._expected_rejected(stamp_ns, now):
+                k = step_of(stamp_ns, self.h)
+                cmd = self._no_state_step(k, now, *self._leader_age(stamp_ns, now))
+                self.next_k = k + 1
                 self._prune()
                 return [cmd]
             return []
@@ -442,7 +456,7 @@ class FollowerLoop(_LoopBase):
 
     def on_timer(self, now: float) -> list[StepCommand]:
         """Steps whose wait is over, else zero thrust while the own odometry is stale (realtime)."""
-        return self._advance(now) or self._stale_commands(now, *self._leader_age(None, now))
+        return self._advance(now) or self._stale_status(now, *self._leader_age(None, now))
 
     # --- stepping -------------------------------------------------------------------------
     def _others(self) -> list[_Stream]:

@@ -38,8 +38,8 @@ import time
 from typing import Any
 
 from rclpy.qos import QoSProfile
+from usv_formation_msgs_py import cdr, qos, topics
 from usv_formation_msgs_py import conversions as cv
-from usv_formation_msgs_py import qos, topics
 from usv_formation_msgs_py.parameters import ParameterError
 
 from .controller_loop import FollowerLoop, StepCommand
@@ -97,10 +97,9 @@ class FollowerNode(ControllerNodeBase):
 
     def _on_reference(self, msg) -> None:
         try:
-            stamp_ns, frame, name = cv.msg_to_reference(msg)
-            quaternion = cv.reference_quaternion(msg)
+            stamp_ns, frame, name, quaternion = cdr.decode_reference(msg)
             source = SOURCE_NAMES.index(name)
-        except (cv.MessageFormatError, ValueError, TypeError, OverflowError) as exc:
+        except (cdr.CdrError, ValueError, TypeError, OverflowError) as exc:
             self.malformed += 1
             self.get_logger().warning(f"undecodable reference: {exc}", throttle_duration_sec=1.0)
             return

@@ -34,7 +34,6 @@ This module also holds what the follower node shares (``ControllerNodeBase``, ``
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from typing import Any, Callable
@@ -43,11 +42,12 @@ import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from usv_formation_msgs_py import cdr, qos, topics
 from usv_formation_msgs_py import conversions as cv
-from usv_formation_msgs_py import qos, topics
+from usv_formation_msgs_py.executor import StopRequest, make_executor, spin
 from usv_formation_msgs_py.parameters import ParameterError, dataclass_to_params_yaml, declare_dataclass, resolve_vessel_id
 
 from .controller_loop import LeaderLoop, StepCommand
@@ -121,6 +121,11 @@ class ControllerNodeBase(Node):
         return dataclass_to_params_yaml({self.get_fully_qualified_name(): self.config})
 
     def _create_outputs(self) -> None:
+        # Raw CDR out (cdr.py: the bytes serialize_message gives, without building messages).
+        vid = self.vessel_id
+        self._base_link = topics.base_link(vid)
+        self._status_name = f"{vid}/{NODE_KIND}"
+        self._virtual_codec = cdr.odometry_codec(topics.WORLD_FRAME, cv.virtual_base_link(vid))
         self.thrust_pub = self._publisher(cv.WrenchStamped, topics.THRUST_RELATIVE, qos.DATA)
         self.virtual_pub = self._publisher(cv.Odometry, topics.VIRTUAL_ODOM_RELATIVE, qos.DATA)
         self.status_pub = self._publisher(cv.DiagnosticArray, topics.STATUS_RELATIVE, qos.STATUS)
@@ -137,7 +142,8 @@ class ControllerNodeBase(Node):
         return pub
 
     def _subscription(self, msg_type: type, name: str, callback: Callable, profile) -> Any:
-        sub = self.create_subscription(msg_type, name, callback, profile)
+        """A raw subscription: ``callback`` gets the CDR bytes (decoded by cdr.py)."""
+        sub = self.create_subscription(msg_type, name, callback, profile, raw=True)
         self._endpoints.append((f"sub.{sub.topic_name}", sub.get_publisher_count))
         return sub
 
@@ -181,8 +187,7 @@ class ControllerNodeBase(Node):
             return
         values = {**self._common_values(), **self.endpoint_counts()}
         self._last_status_wall = time.monotonic()
-        self.status_pub.publish(cv.status_to_msg(None, self.vessel_id, NODE_KIND, cv.OK, "waiting for the first sample",
-                                                 values, stamp_ns=0))
+        self.publish_status(0, cdr.OK, "waiting for the first sample", values)
 
     def _heartbeat(self) -> None:
         """A ``state: idle`` status when none was published for HEARTBEAT_PERIOD_S (steady clock)."""
@@ -192,9 +197,8 @@ class ControllerNodeBase(Node):
         values = {**self._common_values(), "state": IDLE, "last_step": last, "heartbeat": 1}
         self._last_status_wall = time.monotonic()
         self.heartbeats += 1
-        self.status_pub.publish(cv.status_to_msg(
-            None, self.vessel_id, NODE_KIND, cv.OK, f"alive, waiting for the inputs of step {last + 1}", values,
-            stamp_ns=stamp_of_step(max(last, 0), self.h)))
+        self.publish_status(stamp_of_step(max(last, 0), self.h), cdr.OK,
+                            f"alive, waiting for the inputs of step {last + 1}", values)
 
     def _supervise(self) -> None:
         self.publish_commands(self.loop.on_timer(time.monotonic()))
@@ -212,28 +216,29 @@ class ControllerNodeBase(Node):
                 self.publish_degraded(cmd)
             else:
                 self.publish_step(cmd)
-            self.steps_done += 1
-            self.last_step = cmd.k
+            if cmd.tau is not None:
+                self.steps_done += 1
+                self.last_step = cmd.k
 
     def publish_degraded(self, cmd: StepCommand) -> None:
         """thrust and a ``state: degraded`` status of a step without an MPC output."""
         self.mark_running()
-        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(cmd.tau), self.vessel_id,
-                                                    stamp_ns=cmd.stamp_ns))
-        values = {**self._common_values(), "state": DEGRADED, "step": cmd.k, "action": cmd.action,
-                  "tau_u": float(cmd.tau[0]), "tau_r": float(cmd.tau[1])}
+        values = {**self._common_values(), "state": DEGRADED, "step": cmd.k, "action": cmd.action}
+        if cmd.tau is not None:
+            tau = self.guard_thrust(cmd.tau)
+            self.thrust_pub.publish(cdr.encode_thrust(cmd.stamp_ns, self._base_link, tau))
+            values.update({"tau_u": float(tau[0]), "tau_r": float(tau[1])})
         self._last_status_wall = time.monotonic()
-        self.status_pub.publish(cv.status_to_msg(None, self.vessel_id, NODE_KIND, cv.WARN,
-                                                 f"{cmd.mode}: {cmd.reason}", values, stamp_ns=cmd.stamp_ns))
+        self.publish_status(cmd.stamp_ns, cdr.WARN, f"{cmd.mode}: {cmd.reason}", values)
 
     def publish_step(self, cmd: StepCommand) -> None:
         """thrust (first: the plant waits for it), virtual_odom and status of one step."""
         self.mark_running()
         vid, stamp_ns, control = self.vessel_id, cmd.stamp_ns, cmd.output.control
-        self.thrust_pub.publish(cv.thrust_to_wrench(None, self.guard_thrust(cmd.tau), vid, stamp_ns=stamp_ns))
+        self.thrust_pub.publish(cdr.encode_thrust(stamp_ns, self._base_link, self.guard_thrust(cmd.tau)))
         self.publish_extra(cmd)
-        self.virtual_pub.publish(cv.virtual_to_odometry(None, control.virtual_state, control.virtual_input, vid,
-                                                        stamp_ns=stamp_ns))
+        (x, y, psi, v), (u, r) = control.virtual_state.tolist(), control.virtual_input.tolist()
+        self.virtual_pub.publish(self._virtual_codec.encode(stamp_ns, x, y, psi, u, v, r))
         values: dict[str, Any] = dict(StepRecord.from_output(control, cmd.source).as_status_values())
         values.update(self._common_values())
         values.update({"step": cmd.k, "compute_ms": float(cmd.compute_ms), "solver_status": str(control.status)})
@@ -242,8 +247,12 @@ class ControllerNodeBase(Node):
         message = "running" if ok else (f"solver: {control.status}" if not control.solver_ok
                                         else f"{cmd.mode}: {cmd.reason}")
         self._last_status_wall = time.monotonic()
-        self.status_pub.publish(cv.status_to_msg(None, vid, NODE_KIND, cv.OK if ok else cv.WARN, message, values,
-                                                 stamp_ns=stamp_ns))
+        self.publish_status(stamp_ns, cdr.OK if ok else cdr.WARN, message, values)
+
+    def publish_status(self, stamp_ns: int, level: int, message: str, values: dict[str, Any]) -> None:
+        """``<id>/controller`` DiagnosticArray (as ``conversions.status_to_msg``, raw)."""
+        self.status_pub.publish(cdr.encode_status(stamp_ns, self._status_name, level, message, self.vessel_id,
+                                                  values))
 
     def step_values(self, cmd: StepCommand) -> dict[str, Any]:
         """Per-step status values of the subclass."""
@@ -258,12 +267,11 @@ class ControllerNodeBase(Node):
             self._waiting_timer.cancel()
             self.get_logger().info("first sample: running")
 
-    def decode_odometry(self, msg) -> tuple[int, np.ndarray, tuple[float, ...]] | None:
-        """(stamp, state, quaternion) of an odometry message, None (counted) if undecodable."""
+    def decode_odometry(self, data: bytes) -> tuple[int, np.ndarray, tuple[float, ...]] | None:
+        """(stamp, state, quaternion) of raw odometry, None (counted) if undecodable."""
         try:
-            stamp_ns, state = cv.odometry_to_state(msg)
-            return stamp_ns, state, cv.odometry_quaternion(msg)
-        except (cv.MessageFormatError, ValueError, TypeError, OverflowError) as exc:
+            return cdr.decode_odometry(data)
+        except (cdr.CdrError, ValueError, TypeError, OverflowError) as exc:
             self.malformed += 1
             self.get_logger().warning(f"undecodable odometry: {exc}", throttle_duration_sec=1.0)
             return None
@@ -307,25 +315,20 @@ class LeaderNode(ControllerNodeBase):
 
     def publish_extra(self, cmd: StepCommand) -> None:
         out = cmd.output
-        self.reference_pub.publish(cv.reference_to_msg(None, out.frame, SOURCE_NAMES[out.source],
-                                                       stamp_ns=cmd.stamp_ns))
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+        self.reference_pub.publish(cdr.encode_reference(cmd.stamp_ns, out.frame, SOURCE_NAMES[out.source]))
 
 
 def run_node(node_factory: Callable[[], ControllerNodeBase], prog: str, args: list[str] | None = None) -> int:
-    """Jazzy main: init, spin, ``finally`` flush + destroy + try_shutdown.
+    """Jazzy main: init, spin (``executor.spin``: the EventsExecutor where rclpy has it),
+    then flush + destroy + try_shutdown.
 
-    rclpy's own signal handlers would shut the context down before ``finally`` runs,
-    and an acknowledged flush needs a live context: SIGINT and SIGTERM raise
-    KeyboardInterrupt out of a ``spin_once`` loop instead. Exit 0 on a signal or dry run,
-    2 on a bad parameter.
+    rclpy's own signal handlers would shut the context down before the flush, and an
+    acknowledged flush needs a live context: SIGINT and SIGTERM only ask the spin loop to
+    return (``StopRequest``; a second one raises KeyboardInterrupt). Exit 0 on a signal or
+    dry run, 2 on a bad parameter.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _raise_interrupt)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = StopRequest()
     node: ControllerNodeBase | None = None
     code = 0
     try:
@@ -333,10 +336,9 @@ def run_node(node_factory: Callable[[], ControllerNodeBase], prog: str, args: li
         if node.config.dry_run:
             print(node.dry_run_text(), end="", flush=True)
             return 0
-        executor = SingleThreadedExecutor()
+        executor = make_executor(context=node.context)
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spin(executor, node.context, stop)
     except ParameterError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         code = 2
