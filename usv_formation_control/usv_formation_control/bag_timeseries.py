@@ -38,12 +38,12 @@ its mcap_ros2 or rosbags decoder (attribute access only). No rclpy, no ROS insta
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
 import numpy as np
 
+from usv_formation_msgs_py import cdr
 from usv_formation_msgs_py.frames import quaternion_to_yaw, step_of, step_time, time_to_ns
 
 from .scenario import Scenario, ScenarioError, parse_scenario_text
@@ -133,12 +133,9 @@ def status_entries(msg) -> list[tuple[str, int, str, dict[str, str]]]:
 
 
 def cdr_stamp_ns(data: bytes) -> int | None:
-    """header.stamp of serialized CDR whose first field is a Time (every topic of a run)."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] == 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
+    """header.stamp of serialized CDR whose first field is a Time (every topic of a run);
+    ``usv_formation_msgs_py.cdr.stamp_ns``, the one implementation nodes and replay share."""
+    return cdr.stamp_ns(data)
 
 
 # --- samples ------------------------------------------------------------------------------------

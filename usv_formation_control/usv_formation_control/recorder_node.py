@@ -22,6 +22,15 @@ SIGINT/SIGTERM: the node stops spinning, takes what DDS has already delivered (b
 second signal skips the drain. SIGKILL leaves an unfinished file that
 ``bag.reader.open_bag`` reads up to the last written chunk (at most about
 ``chunk_max_wall_s`` of data lost).
+
+Speed: ``main`` does not hand each message to an executor (rclpy's SingleThreadedExecutor
+rebuilds its wait set in Python for every callback, which was most of this process's CPU;
+the EventsExecutor cannot pass the message info a bag needs). :class:`TakeLoop` waits on
+one wait set of the recording subscriptions and, per wake-up, takes every message each
+ready subscription holds (bytes + info) and writes the batch; the node's other entities
+(timers, parameter services, the ``/clock`` time source) get an executor ``spin_once``
+every ``SERVICE_PERIOD_S``. A node spun by an ordinary executor (in-process tests) records
+through the same write path, one message per callback.
 """
 
 from __future__ import annotations
@@ -30,7 +39,6 @@ import importlib
 import json
 import math
 import signal
-import struct
 import sys
 import time
 from dataclasses import dataclass, field, fields
@@ -51,10 +59,17 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from usv_formation_msgs_py import cdr
+
 from .bag import msg_definitions
 from .bag.writer import BagWriteError, BagWriter, duration_from_ns, qos_profile_dict, qos_profiles_yaml
 
 LOG_TIME_SOURCES = ("receive_sim", "receive_wall", "stamp")
+SERVICE_PERIOD_S = 0.05
+"""Steady period [s] at which :class:`TakeLoop` lets the executor run the node's timers,
+parameter services and time source."""
+CLOCK_TOPIC = "/clock"
 
 
 class RecorderConfigError(ValueError):
@@ -185,13 +200,10 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
 
 
 def _stamp_ns(data: bytes) -> int | None:
-    """header.stamp (or Clock.clock) of a CDR message whose first field is a Time."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] == 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    t = sec * 1_000_000_000 + nsec
-    return t if t >= 0 else None
+    """header.stamp (or Clock.clock) of a CDR message whose first field is a Time (cdr.stamp_ns),
+    None if unreadable or negative."""
+    t = cdr.stamp_ns(data)
+    return t if t is not None and t >= 0 else None
 
 
 @dataclass
@@ -203,6 +215,7 @@ class _Sub:
     handle: Any
     stamp_first: bool
     received: int = 0
+    registered: bool = False
 
 
 class RecorderNode(Node):
@@ -212,11 +225,6 @@ class RecorderNode(Node):
         super().__init__(node_name, **kwargs)
         self.config = self._declare_config()
         cfg = self.config
-        self._log_time: Callable[[bytes, dict[str, Any], _Sub], int] = {
-            "receive_sim": self._t_receive_sim,
-            "receive_wall": self._t_receive_wall,
-            "stamp": self._t_stamp,
-        }[cfg.log_time_source]
         # Resolve types before creating the bag so a bad type leaves no directory.
         explicit = [parse_topic_spec(s) for s in cfg.topics]
         classes = {t: message_class(t) for _, t in explicit}
@@ -225,7 +233,12 @@ class RecorderNode(Node):
                                 custom_data={"recorder": node_name})
         self._embed(cfg)
         self._subs: dict[str, _Sub] = {}
+        self.subs_version = 0
+        """Incremented whenever a subscription is created or destroyed (TakeLoop rebuilds its wait set)."""
         self.received = 0
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.last_clock_ns: int | None = None
+        """Latest /clock taken by TakeLoop (receive_sim under use_sim_time, when /clock is recorded)."""
         for topic, type_name in explicit:
             self._subscribe(topic, type_name, classes[type_name])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -314,34 +327,51 @@ class RecorderNode(Node):
 
         sub.handle = self.create_subscription(msg_type, topic, callback, qos, raw=True)
         self._subs[topic] = sub
+        self.subs_version += 1
         self.get_logger().debug(f"subscribed {topic} [{type_name}] {qos.reliability.name}")
 
     # ------------------------------------------------------------------ run time
-    def _t_receive_sim(self, data: bytes, info: dict[str, Any], sub: _Sub) -> int:
-        return self.get_clock().now().nanoseconds
-
-    def _t_receive_wall(self, data: bytes, info: dict[str, Any], sub: _Sub) -> int:
-        t = info.get("received_timestamp") or 0
-        return int(t) if t > 0 else time.time_ns()
-
-    def _t_stamp(self, data: bytes, info: dict[str, Any], sub: _Sub) -> int:
-        if sub.stamp_first:
-            t = _stamp_ns(data)
-            if t is not None:
-                return t
-        return self.get_clock().now().nanoseconds
-
     def _on_message(self, sub: _Sub, data: bytes, info: dict[str, Any]) -> None:
-        if self.writer.closed:
+        self.write_batch([(sub, data, info)])
+
+    def write_batch(self, batch: list[tuple[_Sub, bytes, dict[str, Any]]]) -> None:
+        """Write messages taken by :class:`TakeLoop`, in take order (the ``_on_message`` path
+        without its per-call overhead; same times, same checks in the writer)."""
+        writer = self.writer
+        if writer.closed or not batch:
             return
-        log_time = self._log_time(data, info, sub)
-        pub_time = info.get("source_timestamp") or log_time
-        if not self.writer.has_topic(sub.topic):
-            self._register(sub)
-        self.writer.write(sub.topic, data, log_time, pub_time,
-                          sequence=int(info.get("publication_sequence_number") or 0))
-        sub.received += 1
-        self.received += 1
+        source = self.config.log_time_source
+        write = writer.write
+        wall = time.time_ns
+        for sub, data, info in batch:
+            if source == "stamp":
+                t = _stamp_ns(data) if sub.stamp_first else None
+                log_time = t if t is not None else self._now_ns()
+            elif source == "receive_wall":
+                t = info.get("received_timestamp") or 0
+                log_time = t if t > 0 else wall()
+            elif self.sim_time:
+                if sub.topic == CLOCK_TOPIC:
+                    c = _stamp_ns(data)
+                    if c is not None:
+                        self.last_clock_ns = c
+                log_time = self.last_clock_ns if self.last_clock_ns is not None else self._now_ns()
+            else:
+                log_time = wall()
+            if not sub.registered:
+                if not writer.has_topic(sub.topic):  # a re-subscription keeps its channel
+                    self._register(sub)
+                sub.registered = True
+            write(sub.topic, data, log_time, info.get("source_timestamp") or log_time,
+                  int(info.get("publication_sequence_number") or 0))
+            sub.received += 1
+        self.received += len(batch)
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def clock_recorded(self) -> bool:
+        return CLOCK_TOPIC in self._subs
 
     def _register(self, sub: _Sub) -> None:
         infos = self.get_publishers_info_by_topic(sub.topic)
@@ -349,6 +379,7 @@ class RecorderNode(Node):
         hashes = {str(i.topic_type_hash) for i in infos} - {"INVALID"}
         type_hash = sorted(hashes)[0] if hashes else ""
         self.writer.add_topic(sub.topic, sub.type_name, qos_profiles_yaml(profiles), type_hash)
+        sub.registered = True
 
     def _flush_due(self) -> None:
         self.writer.flush_if_due()
@@ -366,6 +397,7 @@ class RecorderNode(Node):
                     f"{sub.topic}: a publisher is best effort; resubscribing best effort")
                 self.destroy_subscription(sub.handle)
                 del self._subs[sub.topic]
+                self.subs_version += 1
                 self._subscribe(sub.topic, sub.type_name, sub.msg_type)
         prefixes = self.config.discover_prefixes
         if not prefixes:
@@ -382,6 +414,10 @@ class RecorderNode(Node):
                 continue
             self._subscribe(topic, types[0], msg_type)
             self.get_logger().info(f"discovered {topic} [{types[0]}]")
+
+    def recording_subscriptions(self) -> list[_Sub]:
+        """The recording subscriptions (``/clock`` first, so that a batch's sim time leads)."""
+        return sorted(self._subs.values(), key=lambda s: s.topic != CLOCK_TOPIC)
 
     def drain(self, executor: SingleThreadedExecutor, timeout_s: float | None = None,
               quiet_s: float = 0.2) -> None:
@@ -408,6 +444,7 @@ class RecorderNode(Node):
                     self._register(sub)
                 except Exception:  # noqa: BLE001 (graph query after shutdown: no QoS known)
                     self.writer.add_topic(sub.topic, sub.type_name)
+                    sub.registered = True
         self.writer.close()
         self.get_logger().info(
             f"bag finished: {self.writer.message_count} messages in {self.writer.path}")
@@ -415,6 +452,90 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         self.close_bag()
         super().destroy_node()
+
+
+class TakeLoop:
+    """The recorder's spin loop (see the module docstring): one wait set over the recording
+    subscriptions, every message of a ready subscription taken per wake-up, written as a batch;
+    the executor runs the node's other entities every ``SERVICE_PERIOD_S``.
+
+    Counts are exact as with an executor: every message DDS delivered is taken (the queues
+    are the same keep_last depth), only the number of wake-ups changes."""
+
+    def __init__(self, node: RecorderNode, executor: Any, wait_s: float = 0.1) -> None:
+        self.node = node
+        self.executor = executor
+        self.wait_ns = int(wait_s * 1e9)
+        self._version = -1
+        self._wait_set: Any = None
+        self._subs: list[_Sub] = []
+        self._by_pointer: dict[int, _Sub] = {}
+        self._next_service = 0.0
+        self.wakeups = 0
+
+    def _rebuild(self) -> None:
+        node = self.node
+        self._subs = node.recording_subscriptions()
+        self._by_pointer = {s.handle.handle.pointer: s for s in self._subs}
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+        self._version = node.subs_version
+
+    def once(self) -> int:
+        """Wait (at most ``wait_s``) and write what arrived; returns the messages written."""
+        node = self.node
+        now = time.monotonic()
+        if now >= self._next_service:
+            # Timers (chunk flush, discovery), parameter services, the /clock time source.
+            self.executor.spin_once(timeout_sec=0.0)
+            self._next_service = now + SERVICE_PERIOD_S
+        if self._version != node.subs_version:
+            self._rebuild()
+        ws = self._wait_set
+        if not self._subs:
+            time.sleep(min(SERVICE_PERIOD_S, self.wait_ns / 1e9))
+            return 0
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle.handle)
+        ws.wait(min(self.wait_ns, int(SERVICE_PERIOD_S * 1e9)))
+        ready = set(ws.get_ready_entities("subscription"))
+        if not ready:
+            node.writer.flush_if_due()
+            return 0
+        self.wakeups += 1
+        batch: list[tuple[_Sub, bytes, dict[str, Any]]] = []
+        append = batch.append
+        for sub in self._subs:  # /clock first
+            if sub.handle.handle.pointer not in ready:
+                continue
+            take = sub.handle.handle.take_message
+            msg_type = sub.msg_type
+            while True:
+                got = take(msg_type, True)
+                if got is None:
+                    break
+                append((sub, got[0], got[1]))
+        node.write_batch(batch)
+        node.writer.flush_if_due()
+        return len(batch)
+
+    def run(self, stop: Callable[[], bool]) -> None:
+        """``once`` until ``stop()`` or the context shuts down."""
+        context = self.node.context
+        while not stop() and context.ok():
+            self.once()
+
+    def drain(self, timeout_s: float | None = None, quiet_s: float = 0.2) -> None:
+        """Take what DDS already delivered: until ``quiet_s`` without a message or ``timeout_s``
+        (default ``drain_timeout_s``)."""
+        timeout_s = self.node.config.drain_timeout_s if timeout_s is None else timeout_s
+        t0 = last = time.monotonic()
+        self.wait_ns = int(0.02 * 1e9)
+        while time.monotonic() - t0 < timeout_s and self.node.context.ok():
+            if self.once():
+                last = time.monotonic()
+            elif time.monotonic() - last >= quiet_s:
+                break
 
 
 def main(args: list[str] | None = None) -> int:
@@ -435,10 +556,10 @@ def main(args: list[str] | None = None) -> int:
         node = RecorderNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop["requested"] and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        loop = TakeLoop(node, executor)
+        loop.run(lambda: stop["requested"])
         if rclpy.ok():
-            node.drain(executor)
+            loop.drain()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RecorderConfigError, BagWriteError) as exc:
