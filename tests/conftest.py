@@ -40,6 +40,25 @@ def marker_pids(marker: str) -> list[int]:
     return process_markers.marker_pids(MARKER, marker)
 
 
+def assert_tables_equal(run_csv: Path, sim_csv: Path, tol: float = 1e-9) -> None:
+    """Two timeseries.csv files agree: every float column within ``tol``, the others exactly,
+    except ``solve_ms`` (wall-clock time of the QP solves)."""
+    import numpy as np
+
+    from usv_formation_control.timeseries import COLUMNS, FLOAT_COLUMNS, Timeseries
+
+    a, b = Timeseries.read(run_csv), Timeseries.read(sim_csv)
+    assert len(a) == len(b) > 0
+    for c in COLUMNS:
+        if c == "solve_ms":
+            continue
+        if c in FLOAT_COLUMNS:
+            diff = np.max(np.abs(a.array(c) - b.array(c)))
+            assert diff <= tol, f"column {c}: max difference {diff}"
+        else:
+            assert a.columns[c] == b.columns[c], f"column {c} differs"
+
+
 def free_domain() -> int:
     """A random ROS domain in 100..200 (each Run its own; see also orchestrator.pick_domain)."""
     return random.randint(100, 200)

@@ -117,6 +117,14 @@ def run_until_leader_dies(f: Formation, k_dead: int, now: float = 0.0):
     return frame
 
 
+def follower_after(steps: int, mode: str = "lockstep", fid: str = "usv1"):
+    """A formation run normally for ``steps`` steps, and follower ``fid``'s loop and config."""
+    f = Formation(mode=mode)
+    run_until_leader_dies(f, steps)
+    loop = f.followers[fid]
+    return f, loop, loop.config
+
+
 def test_lockstep_dead_leader_waits_once_then_leader_lost_then_stopped():
     f = Formation()
     k_dead = 40
@@ -164,11 +172,8 @@ def test_lockstep_dead_leader_waits_once_then_leader_lost_then_stopped():
 
 
 def test_reference_back_needs_fresh_required_messages():
-    f = Formation()
-    run_until_leader_dies(f, 10)
     fid = "usv1"
-    loop = f.followers[fid]
-    cfg = loop.config
+    f, loop, cfg = follower_after(10)
     now = 0.0
     # 10 steps without references (stamp time 2 s > leader_timeout_s): LEADER_LOST.
     for k in range(10, 20):
@@ -197,11 +202,8 @@ def test_reference_back_needs_fresh_required_messages():
 
 
 def test_lockstep_rejected_own_odometry_holds_then_zero_thrust():
-    f = Formation()
-    run_until_leader_dies(f, 20)
     fid = "usv1"
-    loop = f.followers[fid]
-    cfg = loop.config
+    f, loop, cfg = follower_after(20)
     last = loop.last_tau.copy()
     garbage = [math.nan, math.inf, 1e308]
     results = []
@@ -225,11 +227,8 @@ def test_lockstep_rejected_own_odometry_holds_then_zero_thrust():
 
 
 def test_realtime_late_inputs_are_extrapolated_after_the_wait():
-    f = Formation(mode="realtime")
     fid = "usv1"
-    loop = f.followers[fid]
-    cfg = loop.config
-    run_until_leader_dies(f, 5)  # on-time inputs (same now): exact steps
+    f, loop, cfg = follower_after(5, "realtime")
     lead = nc.leader_config(f.sc).build_controller()
     states = f.states()
     t = stamp(5, f.h)
@@ -265,11 +264,8 @@ def test_realtime_late_inputs_are_extrapolated_after_the_wait():
 
 
 def test_realtime_stale_own_odometry_is_reported_and_bad_samples_get_zero_thrust():
-    f = Formation(mode="realtime")
     fid = "usv1"
-    loop = f.followers[fid]
-    cfg = loop.config
-    run_until_leader_dies(f, 5)  # steps 0..4 arrived at steady time 0
+    f, loop, cfg = follower_after(5, "realtime")
     timeout = cfg.degraded.odom_timeout_s
     assert loop.on_timer(timeout) == []  # not yet stale
     # Nothing arrives: OWN_ODOM_STALE is said once, without a thrust (no stamp to answer).

@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CASES, Run
+from conftest import CASES, Run, assert_tables_equal
 
 from usv_formation_control import cli
 from usv_formation_control.scenario import load_scenario
-from usv_formation_control.timeseries import COLUMNS, FLOAT_COLUMNS, Timeseries
+from usv_formation_control.timeseries import Timeseries
 from usv_plant_sim.plant_node import COMMAND_RAMP_S, LOCKSTEP_TIMEOUT_S
 from usv_plant_sim.vessel_model import rotation
 
@@ -95,19 +95,6 @@ def position_errors(sc, odom: dict[str, dict[int, tuple[float, float, float]]], 
             target = np.array([lx, ly]) + rotation(lpsi) @ np.asarray(spec.offset)
         out[k] = math.hypot(x - target[0], y - target[1])
     return out
-
-
-def assert_tables_equal(run_csv: Path, sim_csv: Path, tol: float = 1e-9) -> None:
-    a, b = Timeseries.read(run_csv), Timeseries.read(sim_csv)
-    assert len(a) == len(b) > 0
-    for c in COLUMNS:
-        if c == "solve_ms":  # wall-clock time of the QP solves
-            continue
-        if c in FLOAT_COLUMNS:
-            diff = np.max(np.abs(a.array(c) - b.array(c)))
-            assert diff <= tol, f"column {c}: max difference {diff}"
-        else:
-            assert a.columns[c] == b.columns[c], f"column {c} differs"
 
 
 def sim(case: str, out: Path, *overrides: str) -> Path:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
@@ -200,10 +201,21 @@ def test_enclave_path_is_filled_per_child():
     assert enclave_path("/shared", plant) == "/shared"
 
 
+
+def _signal_leader_at(run, percent: int, sig: int) -> int:
+    """Wait for ``percent`` % progress of ``run``, send ``sig`` to its leader node; its pid."""
+    run.wait_for(lambda: f"({percent} %" in run.stderr(), 180.0, f"{percent} % progress")
+    pid = run.node_pid("leader_node", "usv0")
+    assert pid is not None
+    os.kill(pid, sig)
+    if sig == signal.SIGSTOP:
+        run.stopped.append(pid)
+    return pid
+
+
 def test_sigstop_leader_is_detected_by_the_heartbeat(tmp_path, runs):
     """SIGSTOP the leader: no exit, so only the heartbeat can see it; reported as not answering, exit 1,
     readable bag whose leader statuses stop, no process left (SIGCONT 3 s later does not undo the abort)."""
-    import signal
 
     from usv_formation_control.bag.reader import open_bag
     from usv_formation_control.bag_timeseries import read_samples
@@ -211,11 +223,7 @@ def test_sigstop_leader_is_detected_by_the_heartbeat(tmp_path, runs):
 
     out = tmp_path / "out"
     run = runs(CASE1, out, "--set", "duration_s=30", "--heartbeat-timeout-s", "1.5")
-    run.wait_for(lambda: "(10 %" in run.stderr(), 120.0, "10 % progress")
-    pid = run.node_pid("leader_node", "usv0")
-    assert pid is not None
-    os.kill(pid, signal.SIGSTOP)
-    run.stopped.append(pid)
+    pid = _signal_leader_at(run, 10, signal.SIGSTOP)
     t_stop = time.monotonic()
     try:
         code = run.proc.wait(timeout=60)
@@ -359,14 +367,10 @@ def test_killed_leader_followers_go_leader_lost_then_stopped(tmp_path, runs):
     its watchdog), each follower enters LEADER_LOST once its last reference is older than
     leader_timeout_s = 1 s of stamp time and STOPPED stop_after_s = 5 s later, slows down to
     the hold point, publishes only finite thrust inside the limits, and nobody collides."""
-    import signal
 
     out = tmp_path / "out"
     run = runs(CASE1, out, "--set", "duration_s=36", "--on-failure", "continue")
-    run.wait_for(lambda: "(30 %" in run.stderr(), 180.0, "30 % progress")
-    pid = run.node_pid("leader_node", "usv0")
-    assert pid is not None
-    os.kill(pid, signal.SIGKILL)
+    _signal_leader_at(run, 30, signal.SIGKILL)
     code = run.proc.wait(timeout=300)
     err = run.stderr()
     assert code == 1, err  # a failure happened, reported, the run went on to its end
@@ -401,15 +405,10 @@ def test_sigstop_leader_then_sigcont_recovers(tmp_path, runs):
     first costs the input timeout (2 s of wall time, time stands still), then stamp time
     runs at one period per period on the watchdog: 5 s of stop are 2 s + 3 s of stamp time,
     beyond leader_timeout_s = 1 s."""
-    import signal
 
     out = tmp_path / "out"
     run = runs(CASE1, out, "--set", "duration_s=40", "--heartbeat-timeout-s", "2.5", "--on-failure", "continue")
-    run.wait_for(lambda: "(20 %" in run.stderr(), 180.0, "20 % progress")
-    pid = run.node_pid("leader_node", "usv0")
-    assert pid is not None
-    os.kill(pid, signal.SIGSTOP)
-    run.stopped.append(pid)
+    pid = _signal_leader_at(run, 20, signal.SIGSTOP)
     t_stop = time.monotonic()
     run.wait_for(lambda: "not answering for" in run.stderr(), 30.0, "the heartbeat report")
     time.sleep(max(0.0, 5.0 - (time.monotonic() - t_stop)))

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CASES, Run, marker_pids
+from conftest import CASES, Run, assert_tables_equal, marker_pids
 
 from usv_formation_control import cli
 from usv_formation_control.bag.reader import open_bag
-from usv_formation_control.timeseries import COLUMNS, FLOAT_COLUMNS, Timeseries
+from usv_formation_control.timeseries import Timeseries
 
 pytestmark = pytest.mark.ros
 
@@ -33,19 +33,6 @@ def sim_output(scenario: Path, out: Path, *overrides: str) -> None:
     for o in overrides:
         args += ["--set", o]
     assert cli.main(args) == 0
-
-
-def assert_tables_equal(run_csv: Path, sim_csv: Path, tol: float = 1e-9) -> None:
-    a, b = Timeseries.read(run_csv), Timeseries.read(sim_csv)
-    assert len(a) == len(b) > 0
-    for c in COLUMNS:
-        if c == "solve_ms":  # wall-clock time of the QP solves
-            continue
-        if c in FLOAT_COLUMNS:
-            diff = np.max(np.abs(a.array(c) - b.array(c)))
-            assert diff <= tol, f"column {c}: max difference {diff}"
-        else:
-            assert a.columns[c] == b.columns[c], f"column {c} differs"
 
 
 def metrics_without_solve_time(path: Path) -> dict:
