@@ -172,7 +172,9 @@ def degraded_run(testnet: nh.TestNet, tmp_path: Path, extra_env: dict[str, str] 
     summary: dict = {"shaper": shaper, "times": times, "min_separation_m": separation, "vessels": {}}
     for v in ("usv1", "usv2"):
         plant = [vals.get("watchdog_state") for _, vals in view.status[f"{v}/plant"]]
-        modes = [vals.get("degraded") for _, vals in view.status[f"{v}/controller"] if vals.get("step")]
+        # Step statuses before the last sample: the last step of a realtime run is answered stale (the end).
+        last = max(view.odom[v])
+        modes = [vals.get("degraded") for t, vals in view.status[f"{v}/controller"] if vals.get("step") and t < last]
         rows = nh.formation_errors(view, sc)[v]
         late = [e for t, e in rows if t >= STEADY_AFTER_S]
         summary["vessels"][v] = {
