@@ -396,6 +396,15 @@ def test_killed_leader_followers_go_leader_lost_then_stopped(tmp_path, runs):
         assert speeds[steps - 1][2] < 0.25 * before, (fid, before, speeds[steps - 1][2])
     _assert_thrust_valid(tl)
     assert _min_distance(tl["odom"]) > 1.5  # d_safe of Case I
+    # verify re-runs every controller up to its first off-nominal step, and says so.
+    from usv_formation_control.verify import verify
+
+    result = verify(out / "bag")
+    assert result.ok, result.problems
+    for c in result.controllers:
+        if c.role == "follower":
+            assert c.stopped_at == last_ref + 1 and "reference" in c.degraded_from, (c.stopped_at, c.degraded_from)
+            assert c.steps == last_ref + 1
 
 
 def test_sigstop_leader_then_sigcont_recovers(tmp_path, runs):

@@ -112,6 +112,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
         err = max(c.max_thrust_error for c in result.controllers)
         print(f"verify: OK: {len(result.controllers)} controllers reproduce their {steps} recorded steps "
               f"within {TOLERANCE:g} (largest thrust difference {err:.3g}): {who}; {result.wall_s:.1f} s")
+        for c in result.controllers:
+            if c.degraded_from:
+                print(f"verify: {c.vessel}: verified up to step {c.stopped_at}; from there on it ran on "
+                      f"off-nominal inputs ({c.degraded_from}), which a bag does not replay")
         if result.truncated:
             print(f"usv-formation verify: warning: bag truncated, only its readable part was verified "
                   f"({result.damage})", file=sys.stderr)

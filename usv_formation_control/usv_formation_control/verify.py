@@ -14,7 +14,9 @@ conversions (``usv_formation_msgs_py.conversions``):
   ``/<n>/odom`` stamped t_k, neighbours in its ``neighbours`` order;
 
 (an input missing from an intact bag is a failure; in a truncated bag, verification of a
-controller ends at the first step whose inputs the damage took);
+controller ends at the first step whose inputs the damage took; it also ends, with the
+reason, at a node's first step that did not run on on-time inputs: a degraded mode, an
+input carried to t_k or a late join, since that depends on arrival times);
 
 for the steps the node reports as computed (its ``<id>/controller`` status with
 ``state: running`` stamped t_k). Each step's output is compared with what the node
@@ -85,6 +87,11 @@ class ControllerReport:
     """Why verification stopped early (an input missing from the bag), if it did."""
     stopped_at: int | None = None
     """First step not verified because the (truncated) bag ends before its inputs."""
+    degraded_from: str = ""
+    """Why verification ended at ``stopped_at`` in an intact bag: the node's first step that
+    did not run on on-time inputs (``controller_loop``: a degraded mode, an input carried
+    to t_k, a late join). From there on its controller depends on arrival times, which the
+    bag does not replay."""
 
 
 @dataclass
@@ -223,6 +230,18 @@ def _status_fields(values: dict[str, str], out: Any, source: int) -> list[tuple[
             for f in fields(StepRecord) if f.name not in _NONDETERMINISTIC]
 
 
+def _off_nominal(values: dict[str, str]) -> str:
+    """Why a recorded step did not run on on-time inputs, '' if it did (status keys of
+    ``controller_loop``; absent in bags of older versions, which are nominal)."""
+    if values.get("degraded", "OK") != "OK":
+        return f"degraded mode {values['degraded']}"
+    if values.get("extrapolated"):
+        return f"inputs carried to t_k: {values['extrapolated']}"
+    if "joined_at_step" in values:
+        return f"the node joined late (at step {values['joined_at_step']})"
+    return ""
+
+
 def _thrust_fields(msg: Any, tau: np.ndarray) -> list[tuple[str, Any, Any]]:
     w = msg.wrench
     return [("tau_u", float(w.force.x), float(tau[0])), ("tau_r", float(w.torque.z), float(tau[1]))]
@@ -276,6 +295,10 @@ def verify(bag: str | Path, progress: Callable[[int, int], None] | None = None) 
             done += 1
             if progress is not None:
                 progress(done, total)
+            why = _off_nominal(rec.status[v.id][k])
+            if why:
+                report.stopped_at, report.degraded_from = k, why
+                break
             need = [topics.odom(v.id), topics.thrust(v.id)]
             if v.role == "follower":
                 need += [topics.FORMATION_REFERENCE] + [topics.odom(n) for n in neighbours]
