@@ -409,3 +409,22 @@ def test_reset_controller_equals_a_fresh_one():
     s0[5] = 0.0
     used_leader.reset(s0, 25)
     assert used_leader.step(s0).control.tau.tolist() == fresh_leader2.step(s0).control.tau.tolist()
+
+
+def test_rejections_are_logged_at_most_once_a_second_per_reason():
+    fid = "usv1"
+    f, loop, cfg = follower_after(3)
+    states = f.states()
+    bad = states["usv0"].copy()
+    bad[0] = math.nan
+    lines = []
+    for i in range(4):  # four bad neighbour samples within 0.3 s
+        loop.on_neighbour(0.1 * i, "usv0", stamp(3, f.h), bad)
+        lines += loop.rejection_logs(0.1 * i)
+    assert len(lines) == 1 and "usv0 odom" in lines[0] and "non_finite" in lines[0]
+    loop.on_neighbour(1.5, "usv0", stamp(3, f.h), bad)
+    later = loop.rejection_logs(1.5)
+    assert len(later) == 1 and "3 more since the last line" in later[0] and "[5 so far" in later[0]
+    loop.on_own(1.6, stamp(3, f.h) + 7, states[fid])  # off the control grid
+    assert any("control grid" in line for line in loop.rejection_logs(1.6))
+    assert loop.status_values()["neighbour_rejected"] == 5 and loop.status_values()["off_grid_rejected"] == 1

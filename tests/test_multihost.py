@@ -38,7 +38,7 @@ from pathlib import Path
 import netns_harness as nh
 import pytest
 
-from usv_formation_control import cli
+from usv_formation_control import cli, orchestrator
 from usv_formation_control.scenario import load_scenario
 
 pytestmark = pytest.mark.ros
@@ -57,15 +57,10 @@ STEADY_AFTER_S = 40.0
 STEADY_BOUND_M = 0.5
 """Formation error bound after STEADY_AFTER_S [m] when DDS repairs losses quickly: the
 threshold the undisturbed realtime Case I meets (tests/test_run.py)."""
-FAST_HEARTBEAT_XML = """<?xml version="1.0" encoding="UTF-8"?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_writer profile_name="usv_formation_writer" is_default_profile="true">
-    <times><heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod></times>
-  </data_writer>
-</profiles>
-"""
-"""Fast DDS writer heartbeats every 100 ms instead of the default 3 s (read from
-FASTRTPS_DEFAULT_PROFILES_FILE; Fast DDS 2.14 ignores FASTDDS_DEFAULT_PROFILES_FILE)."""
+FAST_HEARTBEAT_XML = orchestrator.FAST_HEARTBEAT_PROFILES
+"""The profiles ``usv-formation run --realtime`` / ``--network`` gives its nodes: Fast DDS writer
+heartbeats every 100 ms instead of the default 3 s (read from FASTRTPS_DEFAULT_PROFILES_FILE;
+Fast DDS 2.14 ignores FASTDDS_DEFAULT_PROFILES_FILE)."""
 
 
 def runaway_bound(view: nh.BagView, scenario, vid: str) -> list[tuple[float, float]]:

@@ -252,3 +252,22 @@ def test_realtime_case1_meets_the_accuracy_thresholds(tmp_path, runs):
     timing = m["loop_timing"]
     assert set(timing) >= {"period_jitter_ms", "deadline_misses", "odom_to_thrust_ms", "odom_to_all_thrusts_ms"}
     assert timing["period_ms"]["median"] == pytest.approx(200.0, abs=5.0)
+
+
+def test_realtime_and_network_runs_give_the_nodes_fast_dds_heartbeats(tmp_path):
+    """The profiles file a realtime / --network run writes parses as Fast DDS XML with a
+    100 ms writer heartbeat, reaches the children through FASTRTPS_DEFAULT_PROFILES_FILE,
+    and yields to a profiles file of the user's own."""
+    import xml.etree.ElementTree as ET
+
+    from usv_formation_control import orchestrator as orch
+
+    path = orch.write_dds_profiles(tmp_path, environ={})
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    writer = ET.parse(path).getroot().find("f:data_writer", ns)
+    assert writer is not None and writer.get("is_default_profile") == "true"
+    period = writer.find("f:times/f:heartbeatPeriod", ns)
+    assert int(period.find("f:sec", ns).text) == 0 and int(period.find("f:nanosec", ns).text) == 100_000_000
+    env = orch.child_environment(150, False, "r", path)
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(path)
+    assert orch.write_dds_profiles(tmp_path / "x", environ={"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}) is None

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from usv_formation_msgs_py.frames import step_of
-from usv_plant_sim.sample_filter import ReferenceFilter, SampleFilter
+from usv_plant_sim.sample_filter import LogLimiter, ReferenceFilter, SampleFilter
 from usv_plant_sim.vessel_model import dead_reckon
 
 from .degraded_modes import HOLD, OK, OWN_ODOM_STALE, TRACK, ZERO_THRUST, DegradedModes, FreshCounter
@@ -186,6 +186,8 @@ class _LoopBase:
         self.off_grid = 0
         """Samples rejected because their stamp is not on the control grid t_k = k h."""
         self._back: list[int] = []
+        self._logged: dict[int, int] = {}
+        self._grid_log = LogLimiter()
 
     def _on_grid(self, stamp_ns: Any) -> bool:
         """A stamp t_k = k h exactly as the plant writes it; else counted in ``off_grid``.
@@ -264,9 +266,11 @@ class _LoopBase:
         latest accepted step plus the steady time since, plus one)."""
         if not (self.started and isinstance(stamp_ns, int) and not isinstance(stamp_ns, bool)):
             return False
+        k = step_of(stamp_ns, self.h)
+        if k in self.own.samples:
+            return False  # the true sample of that step is in: a bad copy asks for nothing
         if self.lockstep:
             return stamp_ns == stamp_of_step(self.next_k, self.h)
-        k = step_of(stamp_ns, self.h)
         latest = self.own.latest
         if latest is None or stamp_ns != stamp_of_step(k, self.h) or k < self.next_k:
             return False
@@ -306,6 +310,24 @@ class _LoopBase:
                             changed=out.changed)]
 
     # --- status -----------------------------------------------------------------------------
+    def rejection_logs(self, now: float) -> list[str]:
+        """Log lines for the rejections since the last call: at most one per second per filter
+        and reason (``sample_filter.LogLimiter``), each with the count suppressed since."""
+        lines = []
+        for f in self._all_filters():
+            seen = self._logged.get(id(f), 0)
+            if f.rejected > seen and f.last_reason is not None and f.should_log(f.last_reason, now):
+                lines.append(f.log_line(f.last_reason))
+            self._logged[id(f)] = f.rejected
+        if self.off_grid > self._logged.get(0, 0) and self._grid_log.should_log("off_grid", now):
+            lines.append(f"rejected samples whose stamp is not on the control grid k * {self.h} s "
+                         f"[{self.off_grid} so far]")
+        self._logged[0] = self.off_grid
+        return lines
+
+    def _all_filters(self) -> list[Any]:
+        return self._filters()
+
     @property
     def rejected(self) -> int:
         return self.odom_filter.rejected + self.off_grid
@@ -378,6 +400,8 @@ class FollowerLoop(_LoopBase):
         super().__init__(config, vessel_id, controller)
         self.reference_filter = ReferenceFilter(config.reference_filter)
         self.neighbour_filters = {n: SampleFilter(config.odom_filter) for n in config.neighbours}
+        for n, f in self.neighbour_filters.items():
+            f.name = f"{n} odom"  # for its log lines (status counts them as neighbour_rejected)
         self.reference = _Stream("reference", FreshCounter(config.degraded.leader_timeout_s))
         self.neighbours = {n: _Stream(n, FreshCounter(config.degraded.leader_timeout_s))
                            for n in config.neighbours}
@@ -390,6 +414,9 @@ class FollowerLoop(_LoopBase):
 
     def _filters(self) -> list[Any]:
         return [self.odom_filter, self.reference_filter]
+
+    def _all_filters(self) -> list[Any]:
+        return [*self._filters(), *self.neighbour_filters.values()]
 
     @property
     def rejected(self) -> int:

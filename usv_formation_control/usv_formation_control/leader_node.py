@@ -204,6 +204,8 @@ class ControllerNodeBase(Node):
         self.publish_commands(self.loop.on_timer(time.monotonic()))
 
     def publish_commands(self, commands: list[StepCommand]) -> None:
+        for line in self.loop.rejection_logs(time.monotonic()):
+            self.get_logger().warning(line)
         for cmd in commands:
             if cmd.changed:
                 text = f"step {cmd.k}: {cmd.mode}" + (f" ({cmd.reason})" if cmd.reason else "")

@@ -337,8 +337,36 @@ def pick_domain(rng: random.Random | None = None) -> int:
     return ids[0]
 
 
-def child_environment(domain: int, network: bool, run_id: str) -> dict[str, str]:
+FASTDDS_PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+"""The variable Fast DDS 2.14 reads its XML profiles from (it ignores FASTDDS_DEFAULT_PROFILES_FILE)."""
+FAST_HEARTBEAT_PROFILES = """<?xml version="1.0" encoding="UTF-8"?>
+<!-- Written by usv-formation run for realtime and network runs: reliable writers send a
+     heartbeat every 100 ms instead of Fast DDS's default 3 s, so a sample lost on a real link
+     is repaired within about a control period instead of blocking the samples behind it for
+     seconds (measured on a 100 ms / 20 % loss link: formation held at 0.07 m instead of lost
+     at 30 m; docs/faults.md, section 9). -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="usv_formation_writer" is_default_profile="true">
+    <times><heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod></times>
+  </data_writer>
+</profiles>
+"""
+
+
+def write_dds_profiles(out: Path, environ: dict[str, str] | None = None) -> Path | None:
+    """``OUT/fastdds_profiles.xml`` with the 100 ms heartbeat, unless the user points Fast DDS
+    at profiles of their own (then None: theirs are used unchanged)."""
+    if (environ if environ is not None else os.environ).get(FASTDDS_PROFILES_ENV):
+        return None
+    path = out / "fastdds_profiles.xml"
+    path.write_text(FAST_HEARTBEAT_PROFILES)
+    return path
+
+
+def child_environment(domain: int, network: bool, run_id: str, dds_profiles: Path | None = None) -> dict[str, str]:
     env = dict(os.environ)
+    if dds_profiles is not None:
+        env[FASTDDS_PROFILES_ENV] = str(dds_profiles)
     env["ROS_DOMAIN_ID"] = str(domain)
     if network:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
@@ -674,7 +702,10 @@ class Orchestrator:
         sc = plan.scenario
         domain = opt.domain_id if opt.domain_id is not None else pick_domain()
         res.domain_id = domain
-        env = child_environment(domain, opt.network, self.run_id)
+        # Lockstep on one host loses nothing: Fast DDS's defaults. Realtime or a real network:
+        # fast heartbeats, so a lost sample does not block a reliable topic for seconds.
+        profiles = write_dds_profiles(self.out) if (plan.realtime or opt.network) else None
+        env = child_environment(domain, opt.network, self.run_id, profiles)
         t0 = time.monotonic()
         saved_env = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")}
         old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
