@@ -305,7 +305,8 @@ class _LoopBase:
         out = self.modes.step(now, leader_age, now - latest.arrival, leader_fresh, self.own.fresh.count,
                               latest.value, None)
         self.needs_reset = True
-        k = max(self.next_k - 1, 0)
+        # Stamped where the plant is by now (the latest step plus the steady time since).
+        k = step_of(latest.stamp_ns, self.h) + int((now - latest.arrival) / self.h)
         return [StepCommand(k, stamp_of_step(k, self.h), None, None, out.mode, ZERO_THRUST, out.reason,
                             changed=out.changed)]
 
