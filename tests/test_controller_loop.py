@@ -428,3 +428,24 @@ def test_rejections_are_logged_at_most_once_a_second_per_reason():
     loop.on_own(1.6, stamp(3, f.h) + 7, states[fid])  # off the control grid
     assert any("control grid" in line for line in loop.rejection_logs(1.6))
     assert loop.status_values()["neighbour_rejected"] == 5 and loop.status_values()["off_grid_rejected"] == 1
+
+
+def test_realtime_follower_waits_for_its_first_reference():
+    """Before the leader has spoken there is nothing to follow: no step and no LEADER_LOST; the
+    first step is the one of the first own sample after the first reference."""
+    f = Formation(mode="realtime")
+    fid = "usv1"
+    loop = f.followers[fid]
+    states = f.states()
+    for k in range(3):
+        for n in loop.config.neighbours:
+            loop.on_neighbour(0.2 * k, n, stamp(k, f.h), states[n])
+        assert loop.on_own(0.2 * k, stamp(k, f.h), states[fid]) == []
+        assert loop.on_timer(0.2 * k + 0.1) == []
+    assert loop.modes.mode == OK
+    lead = f.leader.on_own(0.6, stamp(3, f.h), states["usv0"])[0]
+    loop.on_reference(0.6, stamp(3, f.h), simulator.received_frame(lead.output.frame), None, lead.source)
+    for n in loop.config.neighbours:
+        loop.on_neighbour(0.6, n, stamp(3, f.h), states[n])
+    out = loop.on_own(0.6, stamp(3, f.h), states[fid])
+    assert [c.k for c in out] == [3] and out[0].mode == OK and not out[0].extrapolated

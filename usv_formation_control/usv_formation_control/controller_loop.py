@@ -506,6 +506,15 @@ class FollowerLoop(_LoopBase):
                     break
             else:
                 k = min(own_ks)
+                if self.reference.latest is None:
+                    # Nothing to follow yet (start-up): a step waits its usual time for the
+                    # first reference, then is dropped; no LEADER_LOST for a leader that has
+                    # not spoken yet (the plant holds its zero command meanwhile).
+                    if len(own_ks) == 1 and now < self._pending_since.get(k, now) + self.config.realtime_input_wait_s:
+                        break
+                    self.next_k = k + 1
+                    self._prune()
+                    continue
                 if k > self.next_k:
                     self.skipped_steps += k - self.next_k
                     self.next_k = k
