@@ -10,8 +10,10 @@ sim``) and the paper's accuracy thresholds (issue 2, as in tests/test_cases.py).
    ``CMD_LOST`` and zero applied thrust within lockstep_timeout_s + command_ramp_s (+ one
    control period, the pace of a lost plant's steps) of wall time; the leader tracks
    exactly as in ``sim``; no two vessels (the drifting one included) come closer than
-   D_safe; exit 1 with metrics of what was recorded. The other follower's tracking is an
-   xfail (not strict): a race can make its plant lose its commands too (see the reason).
+   D_safe; exit 1 with metrics of what was recorded; the other follower keeps tracking.
+   (This was an xfail while the followers waited for a dead neighbour as long as their plants
+   waited for them, 2 s: both timed out together and the live follower's plant went
+   CMD_LOST. The controllers' input_timeout_s is now 1 s, below the plants' 2 s.)
 10. Two runs at once (Case I and Case II, each its own domain): each bag holds exactly its
    own run's messages and each timeseries equals ``sim``'s (1e-9, solve_ms excepted).
 - ``--on-failure respawn --respawn-max 1``: the first kill is reported and the follower
@@ -235,12 +237,6 @@ def test_leader_keeps_tracking_exactly_as_in_sim(killed_follower):
     assert late and max(late) < 0.5
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "race in plant_node lockstep (seen in 1 of 2 runs): usv2's follower needs usv1's odometry of "
-    "each step, which usv1's lost plant publishes only after lockstep_timeout_s, so usv2's plant "
-    "may time out at the same moment, go CMD_LOST too and, stepping every control period like "
-    "usv1's, always move on just before usv2's late command arrives: usv2 then drifts to zero "
-    "thrust although its controller is alive (its late commands show as ignored_commands)"))
 def test_other_follower_keeps_tracking(killed_follower):
     """Follower usv2 keeps the formation after the kill: error below 0.5 m for t >= 40 s
     (issue 2), from the recorded odometry; its plant never loses its commands."""

@@ -14,10 +14,14 @@ Synchronisation (``mode``):
 - ``lockstep``: step k is computed once the own odometry stamped t_k and, for a follower,
   the leader's reference and every neighbour's odometry stamped t_k are in; samples are
   buffered by step, so arrival order does not matter and the result is the in-process
-  simulator's, bit for bit. A reference or neighbour that is still missing
-  ``input_timeout_s`` (steady) after the own odometry counts as *absent*: the step goes on
-  with its latest sample carried to t_k (``extrapolate_frame`` / ``dead_reckon``, at most
-  ``max_extrapolation_s``), and later steps do not wait for it until it sends again.
+  simulator's, bit for bit. A reference still missing ``input_timeout_s`` (steady) after
+  the own odometry, or a neighbour's odometry still missing ``neighbour_timeout_s``, counts
+  as *absent*: the step goes on with its latest sample carried to t_k
+  (``extrapolate_frame`` / ``dead_reckon``, at most ``max_extrapolation_s``), and later
+  steps do not wait for it until it is on time again. The reference's timeout is below
+  the plants' ``lockstep_timeout_s`` (a dead leader must not take the followers' plants
+  with it), a neighbour's above it (a neighbour's plant always publishes within it, on
+  its watchdog when its controller is dead: waiting keeps every vessel on one time).
 - ``realtime``: the plants step on the steady clock. Step k is due when the own odometry
   stamped t_k arrives; it waits at most ``realtime_input_wait_s`` for the other inputs of
   the same stamp, then uses the latest ones carried to t_k. A newer own sample while a
@@ -122,10 +126,10 @@ class _Stream:
     def add(self, k: int, sample: _Sample) -> None:
         if k >= self.start:
             self.samples[k] = sample
+            self.absent = False  # on time again
         elif self.floor is None or k > self.floor[0]:
             self.floor = (k, sample)  # late: only good to carry forward
         self.latest = sample
-        self.absent = False
 
     def at_or_before(self, k: int) -> tuple[int, _Sample] | None:
         """The sample of step k, else the newest older one (k >= ``start``)."""
@@ -520,21 +524,23 @@ class FollowerLoop(_LoopBase):
                     self.next_k = k
                 newer = len(own_ks) > 1
             since = self._pending_since.get(k, now)
-            wait = self.config.input_timeout_s if self.lockstep else self.config.realtime_input_wait_s
-            due = now >= since + wait
             if not self._complete(k):
                 if self.lockstep:
-                    if not due:
+                    missing = [s for s in self._others() if k not in s.samples and not s.absent]
+                    if any(now < since + self._timeout(s) for s in missing):
                         break
-                    for s in self._others():
-                        if k not in s.samples:
-                            s.absent = True
-                elif not (due or newer):
+                    for s in missing:
+                        s.absent = True
+                elif not (newer or now >= since + self.config.realtime_input_wait_s):
                     break
             out.append(self._step(k, now))
             self.next_k = k + 1
             self._prune()
         return out
+
+    def _timeout(self, stream: _Stream) -> float:
+        """lockstep: how long a step waits for ``stream`` before it counts as absent."""
+        return self.config.input_timeout_s if stream is self.reference else self.config.neighbour_timeout_s
 
     def _prune(self) -> None:
         limit = self.config.max_pending_steps

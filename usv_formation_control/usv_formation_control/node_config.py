@@ -130,9 +130,15 @@ class _VesselNodeConfig:
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     mode: Literal["lockstep", "realtime"] = field(default="lockstep", metadata=_md(
         "How the plants advance: lockstep (a step waits for its inputs) or realtime (steady clock)"))
-    input_timeout_s: float = field(default=2.0, metadata=_md(
-        "lockstep: steady time a step waits for a late leader reference or neighbour before it goes on "
-        "without it (the stream then counts as absent until it sends again)", "s", 0.01, 3600.0))
+    input_timeout_s: float = field(default=1.0, metadata=_md(
+        "lockstep: steady time a step waits for a late leader reference before it goes on without it "
+        "(absent until on time again); below the plants' lockstep_timeout_s (2 s), so that a dead "
+        "leader does not take the followers' plants with it", "s", 0.01, 3600.0))
+    neighbour_timeout_s: float = field(default=5.0, metadata=_md(
+        "lockstep: the same for a neighbour's odometry; above the plants' lockstep_timeout_s, since a "
+        "neighbour's plant always publishes within it (on its watchdog when its controller is dead) and "
+        "waiting keeps every vessel on one time; only a dead plant makes a neighbour absent",
+        "s", 0.01, 3600.0))
     realtime_input_wait_s: float = field(default=0.05, metadata=_md(
         "realtime: steady time after the own odometry during which a step waits for the reference and "
         "neighbours of the same stamp before it uses the latest ones, extrapolated", "s", 0.0, 10.0))

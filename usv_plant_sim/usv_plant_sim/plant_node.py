@@ -19,7 +19,10 @@ Two modes (parameter ``mode``):
   (issue 5): the watchdog enters ``CMD_LOST`` and the plant steps with the watchdog's
   output, the latest command ramped to zero over ``command_ramp_s``, so that a dead
   controller does not freeze the run. While lost, each further step waits at most one
-  control period (wall) for its command; a valid command of the current step recovers.
+  control period (wall) for its command (the full ``lockstep_timeout_s`` once a valid
+  command of an earlier step has come during the wait: the controller is alive but late,
+  e.g. it waited for a dead neighbour, and must not be outrun); a valid command of the
+  current step recovers.
 - ``realtime``: a steady-clock timer of period h steps the plant with the latest thrust
   (zero-order hold); the command watchdog (``watchdog.CommandWatchdog``, timeout
   ``command_timeout_s`` = 0.5 s) enters ``CMD_LOST`` when no valid command arrived for
@@ -122,6 +125,8 @@ class PlantNode(Node):
         self._latest_stamp_ns: int | None = None
         self._last_command_wall: float | None = None
         self._awaiting_since = time.monotonic()
+        self._late_command_seen = False
+        """A valid command of an earlier step came during this wait (see ``_on_thrust``)."""
         self._started_wall: float | None = None
         self._stall_warned_step = -1
         self._last_status_wall = -float("inf")
@@ -211,6 +216,7 @@ class PlantNode(Node):
         self.applied_tau = self.plant.limits.clamp(np.asarray(tau, dtype=float))
         self.plant.step(self.applied_tau)
         self._awaiting_since = time.monotonic()
+        self._late_command_seen = False
         self._publish_sample()
 
     def _filter_command(self, stamp_ns: int, tau: np.ndarray, now: float) -> bool:
@@ -244,6 +250,10 @@ class PlantNode(Node):
         if self.config.mode == "lockstep":
             if stamp_ns != self.stamp_ns:
                 self.ignored_commands += 1
+                if stamp_ns < self.stamp_ns and np.all(np.isfinite(tau)):
+                    # The controller is alive, only late (it waited for a dead neighbour): while
+                    # CMD_LOST, wait the full timeout for its next command instead of one period.
+                    self._late_command_seen = True
                 self.get_logger().debug(f"ignored thrust stamped {stamp_ns} ns, waiting for {self.stamp_ns} ns")
                 return
             if not self._filter_command(stamp_ns, tau, now):
@@ -308,7 +318,8 @@ class PlantNode(Node):
         elif self.state == "running" and cfg.mode == "lockstep":
             waited = now - self._awaiting_since
             lost = self.watchdog.state == CMD_LOST
-            if waited > self.lockstep_timeout_s or (lost and waited > cfg.control_period_s):
+            hurry = lost and not self._late_command_seen  # dead, not merely late
+            if waited > self.lockstep_timeout_s or (hurry and waited > cfg.control_period_s):
                 # Dead controller: step with the watchdog output so that the run goes on.
                 self._step(self._watchdog_tau(now))
             elif waited > cfg.command_timeout_s and not lost and self._stall_warned_step != self.plant.k:
