@@ -216,6 +216,8 @@ class _Sub:
     stamp_first: bool
     received: int = 0
     registered: bool = False
+    publishers_checked: int = -1
+    """Publisher count of the topic when their QoS was last checked (``_poll``)."""
 
 
 class RecorderNode(Node):
@@ -391,6 +393,12 @@ class RecorderNode(Node):
         for sub in list(self._subs.values()):
             if sub.reliability != ReliabilityPolicy.RELIABLE:
                 continue
+            # The graph's publisher count is cheap; the QoS of each publisher is not (with 50
+            # topics it was a tenth of this process's CPU): look only when the count changed.
+            count = self.count_publishers(sub.topic)
+            if count == sub.publishers_checked:
+                continue
+            sub.publishers_checked = count
             infos = self.get_publishers_info_by_topic(sub.topic)
             if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
                 self.get_logger().warning(

@@ -480,6 +480,7 @@ def encode_statuses(stamp_ns: int, statuses: Iterable[tuple[str, int, str, str, 
     parts = [_PACK_CLOCK(ENCAPSULATION_LE, sec, nanosec), b"\x01\x00\x00\x00\x00\x00\x00\x00",
              _PACK_U32(len(entries))]
     append = parts.append
+    tail = 0  # zero padding after the last string written so far (0 after a count)
     for name, level, message, hardware_id, values in entries:
         if level not in (OK, WARN, ERROR, STALE):
             raise CdrError(f"status level must be 0 (OK), 1 (WARN), 2 (ERROR) or 3 (STALE), got {level!r}")
@@ -489,16 +490,30 @@ def encode_statuses(stamp_ns: int, statuses: Iterable[tuple[str, int, str, str, 
         append(_str_chunk(hardware_id))
         items = values.items() if isinstance(values, Mapping) else list(values)
         append(_PACK_U32(len(items)))
+        tail = 0
         for key, value in items:
-            append(_str_chunk(key))
-            append(_str_chunk(format_status_value(value)))
-    # The message ends at the NUL of its last string: that string's padding to 4 belongs to
-    # a next field, and there is none (rmw does not write it). Counts and the level word
-    # are 4 bytes, string chunks at least 8.
-    last = parts[-1]
-    pad = len(last) - 4 - _U32[1](last, 0)[0] if len(last) >= 8 else 0
+            append(_str_chunk(key))  # keys repeat every step: cached
+            text = format_status_value(value)
+            # A value: encoded here, not cached (values change every step).
+            try:
+                raw = text.encode("utf-8")
+            except UnicodeEncodeError as exc:
+                raise CdrError(f"text {text!r} is not valid UTF-8: {exc}") from None
+            if b"\x00" in raw:
+                raise CdrError(f"text {text!r} contains a NUL character")
+            n = len(raw) + 1
+            tail = -n % 4
+            append(_PACK_U32(n))
+            append(raw)
+            append(_NUL_PAD[tail])
     data = b"".join(parts)
-    return data[:len(data) - pad] if pad else data
+    # The message ends at the NUL of its last string: that string's padding belongs to a
+    # next field, and there is none (rmw does not write it).
+    return data[:len(data) - tail] if tail else data
+
+
+_NUL_PAD = (b"\x00", b"\x00\x00", b"\x00\x00\x00", b"\x00\x00\x00\x00")
+"""NUL and zero padding after a string's text, by ``-len(text + NUL) % 4``."""
 
 
 Time = namedtuple("Time", "sec nanosec")
