@@ -80,7 +80,7 @@ from typing import Any, Callable
 
 import yaml
 
-from usv_formation_msgs_py import topics
+from usv_formation_msgs_py import cdr, topics
 from usv_formation_msgs_py.parameters import dataclass_to_params_yaml
 
 from . import node_config as nc
@@ -988,21 +988,27 @@ class GraphWatcher:
         sc = plan.scenario
         self.controllers = {v.id: f"{v.id}/controller" for v in sc.vessels}
         for v in sc.vessels:
-            self.node.create_subscription(cv.DiagnosticArray, topics.status(v.id), self._on_status, qos.STATUS)
+            self.node.create_subscription(cv.DiagnosticArray, topics.status(v.id), self._on_status, qos.STATUS,
+                                          raw=True)
         self.clients = {v.id: self.node.create_client(services.StartService, f"/{v.id}/{nc.NODE_PLANT}/start")
                         for v in sc.vessels}
 
-    def _on_status(self, msg) -> None:
+    def _on_status(self, data: bytes) -> None:
+        """Raw status (cdr.py): a signal can then not land inside rclpy's message conversion,
+        which turned Ctrl-C into ``RuntimeError`` (exit 1 instead of 130)."""
         cv = self._cv
-        for s in msg.status:
-            values = {kv.key: cv.parse_status_value(kv.value) for kv in s.values}
-            self.status[s.name] = values
+        try:
+            _stamp, entries = cdr.decode_status(data)
+        except cdr.CdrError:
+            return
+        for level, name, message, _hw, kv in entries:
+            values = {k: cv.parse_status_value(v) for k, v in kv.items()}
+            self.status[name] = values
             if self.on_status is not None:
-                self.on_status(s.name, time.monotonic())
-            level = s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level)
-            self.levels[s.name] = (level, s.message)
-            if values.get("state") == "running" and "step" in values and s.name.endswith("/controller"):
-                self.step[s.name] = max(self.step.get(s.name, -1), int(values["step"]))
+                self.on_status(name, time.monotonic())
+            self.levels[name] = (level, message)
+            if values.get("state") == "running" and "step" in values and name.endswith("/controller"):
+                self.step[name] = max(self.step.get(name, -1), int(values["step"]))
 
     def spin(self, timeout_s: float) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
