@@ -173,15 +173,23 @@ def test_status_bytes_and_inverse(stamp, vid, level, message, values) -> None:
         cdr.encode_status(stamp, "a/b", level, message, "a", values))
 
 
-def test_status_value_formatting_matches_conversions() -> None:
-    for v in (0, -3, 1 << 70, 0.1, -0.0, 1e300, float("inf"), float("nan"), "x", "", np.float64(2.5),
+def test_status_values_read_back_exactly() -> None:
+    """format_status_value (the one rule of conversions and cdr) against parse_status_value and
+    Python's own literals: ints and floats come back equal (repr round-trips), text as is."""
+    for v in (0, -3, 1 << 70, 0.1, -0.0, 1e300, float("inf"), 2.5e-308, "x", "", np.float64(2.5),
               np.int64(7), np.float32(0.1)):
-        assert cdr.format_status_value(v) == cv.format_status_value(v)
+        text = cdr.format_status_value(v)
+        back = cv.parse_status_value(text)
+        if isinstance(v, str):
+            assert back == v
+        else:
+            assert type(back) is (int if isinstance(v, (int, np.integer)) else float)
+            assert back == (int(v) if isinstance(v, (int, np.integer)) else float(v))
+            assert math.copysign(1.0, float(back)) == math.copysign(1.0, float(v))
+    assert math.isnan(cv.parse_status_value(cdr.format_status_value(float("nan"))))
     for bad in (True, np.bool_(False), None, [1]):
         with pytest.raises(TypeError):
             cdr.format_status_value(bad)
-        with pytest.raises(TypeError):
-            cv.format_status_value(bad)
 
 
 @pytest.mark.parametrize("text", ["nul\x00inside", "lone \ud800 surrogate"])

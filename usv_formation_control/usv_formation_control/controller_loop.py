@@ -191,6 +191,7 @@ class _LoopBase:
         """Samples rejected because their stamp is not on the control grid t_k = k h."""
         self._back: list[int] = []
         self._logged: dict[int, int] = {}
+        self._logged_total = 0
         self._grid_log = LogLimiter()
 
     def _on_grid(self, stamp_ns: Any) -> bool:
@@ -318,6 +319,10 @@ class _LoopBase:
     def rejection_logs(self, now: float) -> list[str]:
         """Log lines for the rejections since the last call: at most one per second per filter
         and reason (``sample_filter.LogLimiter``), each with the count suppressed since."""
+        total = self.rejected
+        if total == self._logged_total:
+            return []  # the common case: nothing new (one comparison per callback)
+        self._logged_total = total
         lines = []
         for f in self._all_filters():
             seen = self._logged.get(id(f), 0)

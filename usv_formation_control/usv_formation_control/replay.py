@@ -25,13 +25,13 @@ Nothing is written outside ``out`` and nothing is created when the input is not 
 
 from __future__ import annotations
 
-import struct
 import sys
 import time
-from collections import namedtuple
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, TextIO
+
+from usv_formation_msgs_py.cdr import MSG_DECODERS, CdrError  # noqa: F401 (CdrError: part of this API)
 
 from .bag import msg_definitions
 from .bag.reader import BagError, BagMessage, BagReader, BagRecord, open_bag
@@ -87,132 +87,16 @@ class ByteProgress:
 # The generic decoders (mcap_ros2, rosbags) are pure Python and walk every field: about
 # 50-100 us per message here, i.e. 12-25 s for the 227 000 messages a 1-hour run's analysis
 # reads, most of it spent on the two 36-element covariance arrays of every Odometry. The
-# analysis needs a handful of fields of three fixed types, so these decoders read exactly
-# those with precompiled ``struct`` formats, skip the rest by its size, and return objects
-# with the generic decoders' attribute names (``msg.pose.pose.position.x``). They are used
-# only when the bag's embedded schema is the installed definition of the type (else the
-# reader's generic decoder runs); tests compare them with mcap_ros2 and rosbags field by
-# field. CDR (XCDR1, as rmw writes it): a 4-byte encapsulation header (byte 1: 1 = little
-# endian), then fields aligned to their size relative to the end of that header.
+# analysis needs a handful of fields of three fixed types: ``usv_formation_msgs_py.cdr``
+# reads them with precompiled ``struct`` formats (the same decoders the nodes use) into
+# named tuples with the generic decoders' attribute names (``msg.pose.pose.position.x``).
+# They are used only when the bag's embedded schema is the installed definition of the
+# type (else the reader's generic decoder runs); tests compare them with mcap_ros2 and
+# rosbags field by field.
 
-
-# Decoded (sub)messages: named tuples, cheap to build, with the generic decoders' names.
-Time = namedtuple("Time", "sec nanosec")
-Header = namedtuple("Header", "stamp frame_id")
-Vector3 = namedtuple("Vector3", "x y z")
-Quaternion = namedtuple("Quaternion", "x y z w")
-Pose = namedtuple("Pose", "position orientation")
-Twist = namedtuple("Twist", "linear angular")
-PoseWithCovariance = namedtuple("PoseWithCovariance", "pose")
-TwistWithCovariance = namedtuple("TwistWithCovariance", "twist")
-Odometry = namedtuple("Odometry", "header child_frame_id pose twist")
-Wrench = namedtuple("Wrench", "force torque")
-WrenchStamped = namedtuple("WrenchStamped", "header wrench")
-KeyValue = namedtuple("KeyValue", "key value")
-DiagnosticStatus = namedtuple("DiagnosticStatus", "level name message hardware_id values")
-DiagnosticArray = namedtuple("DiagnosticArray", "header status")
-
-_new = tuple.__new__  # builds a named tuple without the Python-level __new__ (half the cost)
-
-_LE = (struct.Struct("<I").unpack_from, struct.Struct("<iI").unpack_from, struct.Struct("<6d").unpack_from,
-       struct.Struct("<7d").unpack_from)
-_BE = (struct.Struct(">I").unpack_from, struct.Struct(">iI").unpack_from, struct.Struct(">6d").unpack_from,
-       struct.Struct(">7d").unpack_from)
-
-
-class CdrError(ValueError):
-    """Serialized bytes that do not hold the expected message."""
-
-
-def _header(data: bytes, u32: Callable, time_: Callable) -> tuple[Header, int]:
-    """std_msgs/Header at the start of the payload: (header, position after it)."""
-    sec, nanosec = time_(data, 4)
-    (n,) = u32(data, 12)
-    end = 16 + n
-    if n and (end > len(data) or data[end - 1] != 0):
-        raise CdrError("header.frame_id overruns the message or is not NUL-terminated")
-    return _new(Header, (_new(Time, (sec, nanosec)), data[16:end - 1].decode() if n else "")), end
-
-
-def decode_odometry(data: bytes) -> Odometry:
-    """nav_msgs/Odometry: header, child_frame_id, pose.pose, twist.twist (the covariances
-    are skipped and not returned)."""
-    u32, time_, d6, d7 = _LE if data[1] == 1 else _BE
-    header, pos = _header(data, u32, time_)
-    pos += -pos % 4  # positions count from the payload start at 4: "-pos % 4" aligns alike
-    (n,) = u32(data, pos)
-    pos += 4
-    end = pos + n
-    if n and (end > len(data) or data[end - 1] != 0):
-        raise CdrError("child_frame_id overruns the message or is not NUL-terminated")
-    child = data[pos:end - 1].decode() if n else ""
-    pos = end + (-(end - 4) % 8)
-    px, py, pz, qx, qy, qz, qw = d7(data, pos)
-    pos += 7 * 8 + 36 * 8
-    lx, ly, lz, ax, ay, az = d6(data, pos)
-    if pos + 6 * 8 + 36 * 8 > len(data):
-        raise CdrError("Odometry ends inside its twist covariance")
-    pose = _new(Pose, (_new(Vector3, (px, py, pz)), _new(Quaternion, (qx, qy, qz, qw))))
-    twist = _new(Twist, (_new(Vector3, (lx, ly, lz)), _new(Vector3, (ax, ay, az))))
-    return _new(Odometry, (header, child, _new(PoseWithCovariance, (pose,)), _new(TwistWithCovariance, (twist,))))
-
-
-def decode_wrench_stamped(data: bytes) -> WrenchStamped:
-    """geometry_msgs/WrenchStamped."""
-    u32, time_, d6, _ = _LE if data[1] == 1 else _BE
-    header, pos = _header(data, u32, time_)
-    fx, fy, fz, tx, ty, tz = d6(data, pos + (-(pos - 4) % 8))
-    return _new(WrenchStamped, (header, _new(Wrench, (_new(Vector3, (fx, fy, fz)), _new(Vector3, (tx, ty, tz))))))
-
-
-def decode_diagnostic_array(data: bytes) -> DiagnosticArray:
-    """diagnostic_msgs/DiagnosticArray (``level`` as an int).
-
-    The inner loop is kept to a minimum of operations (a status carries ~25 key-values,
-    50 strings). Every string starts 4-aligned, so the next field is at ``(pos + 4 + n +
-    3) & -4``. Strings are not checked one by one; instead the parse must end where the
-    payload does (within the 0-3 bytes of alignment), which a misread length cannot do by
-    accident."""
-    u32, time_, _, _ = _LE if data[1] == 1 else _BE
-    header, pos = _header(data, u32, time_)
-    pos = (pos + 3) & -4
-    (count,) = u32(data, pos)
-    pos += 4
-    status = []
-    for _ in range(count):
-        level = data[pos]
-        pos = (pos + 4) & -4
-        (n,) = u32(data, pos)
-        name = data[pos + 4:pos + 3 + n].decode()
-        pos = (pos + 7 + n) & -4
-        (n,) = u32(data, pos)
-        message = data[pos + 4:pos + 3 + n].decode()
-        pos = (pos + 7 + n) & -4
-        (n,) = u32(data, pos)
-        hardware_id = data[pos + 4:pos + 3 + n].decode()
-        pos = (pos + 7 + n) & -4
-        (m,) = u32(data, pos)
-        pos += 4
-        values = []
-        append = values.append
-        for _ in range(m):
-            (n,) = u32(data, pos)
-            key = data[pos + 4:pos + 3 + n].decode()
-            pos = (pos + 7 + n) & -4
-            (n,) = u32(data, pos)
-            append(_new(KeyValue, (key, data[pos + 4:pos + 3 + n].decode())))
-            pos = (pos + 7 + n) & -4
-        status.append(_new(DiagnosticStatus, (level, name, message, hardware_id, values)))
-    if not pos - 3 <= len(data) <= pos:
-        raise CdrError(f"DiagnosticArray parse ends at byte {pos} of {len(data)}")
-    return _new(DiagnosticArray, (header, status))
-
-
-FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
-    "nav_msgs/msg/Odometry": decode_odometry,
-    "geometry_msgs/msg/WrenchStamped": decode_wrench_stamped,
-    "diagnostic_msgs/msg/DiagnosticArray": decode_diagnostic_array,
-}
+_ANALYSED = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/WrenchStamped", "diagnostic_msgs/msg/DiagnosticArray")
+FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {t: MSG_DECODERS[t] for t in _ANALYSED}
+decode_odometry = MSG_DECODERS["nav_msgs/msg/Odometry"]
 
 
 class FastReader:

@@ -47,6 +47,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from usv_formation_msgs_py.frames import NS_PER_S, quaternion_to_yaw, time_to_ns, yaw_to_quaternion
 
 from . import topics
+from .cdr import format_status_value  # one rule for both paths (message objects and raw CDR)
 
 # The message classes imported above (Odometry, WrenchStamped, DiagnosticArray, Clock,
 # MultiDOFJointTrajectory) are part of this module's API: nodes pass them to
@@ -282,23 +283,6 @@ StatusValue = float | int | str
 
 _INT = re.compile(r"^[+-]?\d+$")
 _FLOAT = re.compile(r"^[+-]?(\d+\.\d*|\.\d+|\d+)([eE][+-]?\d+)?$|^[+-]?(inf|nan)$")
-
-
-def format_status_value(value: StatusValue) -> str:
-    """One KeyValue value: ints as digits, floats by ``repr`` (round-trips exactly), str as is.
-
-    numpy scalars are accepted (converted first); bool is rejected, because ``True``
-    would come back as the string ``"True"``: pass an int or a str.
-    """
-    if isinstance(value, (bool, np.bool_)):
-        raise TypeError("status values must be float, int or str, not bool (pass 0/1 or a word)")
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        return float.__repr__(float(value))
-    if isinstance(value, str):
-        return value
-    raise TypeError(f"status values must be float, int or str, got {type(value).__name__}")
 
 
 def parse_status_value(text: str) -> StatusValue:
