@@ -178,7 +178,8 @@ def bench_case1(case1, tmp: Path, repeat: int, executors: list[str | None], sim_
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs (60 s Case I, 40 s scale)")
-    parser.add_argument("--repeat", type=int, default=3, help="Case I runs per executor (default 3)")
+    parser.add_argument("--repeat", type=lambda v: max(1, int(v)), default=3,
+                        help="Case I runs per executor (default 3, at least 1)")
     parser.add_argument("--scale-repeat", type=int, default=1, help="scale runs (default 1)")
     parser.add_argument("--no-scale", action="store_true", help="skip the 1 + 9 run")
     parser.add_argument("--executor", choices=("events", "single"), default=None,
