@@ -41,7 +41,7 @@ def test_a_clean_stream_is_accepted():
     (1 * S, state(), QUAT_0, "stamp"),                        # equal to the previous stamp
     (S // 2, state(), QUAT_0, "stamp"),                       # backwards
     (2 * S, state(u=8.0, v=6.1), QUAT_0, "speed"),             # 10.05 m/s > 10 m/s
-    (2 * S, state(r=-10.5), QUAT_0, "yaw_rate"),
+    (2 * S, state(r=-150.0), QUAT_0, "yaw_rate"),             # > 100 rad/s (94 rad/s reachable)
     (2 * S, state(x=20.01), QUAT_0, "jump"),                  # 20.01 m in 1 s > 20 m/s x 1 s
     (2 * S, state(x=1000.0), QUAT_0, "jump"),                 # a kilometre jump
 ])

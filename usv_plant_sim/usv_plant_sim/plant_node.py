@@ -18,7 +18,11 @@ Two modes (parameter ``mode``):
   ``lockstep_timeout_s`` (steady clock, default 2 s) the controller counts as dead
   (issue 5): the watchdog enters ``CMD_LOST`` and the plant steps with the watchdog's
   output, the latest command ramped to zero over ``command_ramp_s``, so that a dead
-  controller does not freeze the run. While lost, each further step waits at most one
+  controller does not freeze the run. A controller whose status (a step, or its idle
+  heartbeat while it waits for its own inputs) came within ``CONTROLLER_ALIVE_S`` is alive,
+  not dead: the plant then waits up to ``ALIVE_WAIT_FACTOR`` timeouts for it (a follower
+  waiting for a dead neighbour's plant would otherwise time out together with its own
+  plant). While lost, each further step waits at most one
   control period (wall) for its command (the full ``lockstep_timeout_s`` once a valid
   command of an earlier step has come during the wait: the controller is alive but late,
   e.g. it waited for a dead neighbour, and must not be outrun); a valid command of the
@@ -75,6 +79,13 @@ from usv_plant_sim.watchdog import CMD_LOST, CommandWatchdog
 from .plant_config import PlantNodeConfig
 
 NODE_KIND = "plant"
+CONTROLLER_ALIVE_S = 1.5
+"""A controller heard on ``status`` within this many steady seconds is alive (controllers
+publish at least once a second: a step status, or an idle heartbeat while they wait)."""
+ALIVE_WAIT_FACTOR = 3.0
+"""lockstep: how many ``lockstep_timeout_s`` a plant waits for a controller that is alive
+(above the followers' neighbour_timeout_s of 5 s, so a follower waiting for a dead
+neighbour's plant still answers in time)."""
 SUPERVISE_PERIOD_S = 0.02
 """Steady-clock period of the start poll, the lockstep stall check and the status heartbeat."""
 LOCKSTEP_TIMEOUT_S = PlantNodeConfig.lockstep_timeout_s
@@ -146,6 +157,12 @@ class PlantNode(Node):
                           if cfg.publish_clock else None)
         self.thrust_sub = self.create_subscription(
             conversions.WrenchStamped, topics.THRUST_RELATIVE, self._on_thrust, qos.DATA, raw=True)
+        # The controller's heartbeat on the same status topic: alive-but-waiting vs dead.
+        self._controller_marker = conversions.status_name(self.vessel_id, "controller").encode()
+        self._controller_heard: float | None = None
+        self.status_sub = (self.create_subscription(
+            conversions.DiagnosticArray, topics.STATUS_RELATIVE, self._on_status, qos.STATUS, raw=True)
+            if cfg.mode == "lockstep" else None)
         self.start_srv = self.create_service(
             services.StartService, topics.START_SERVICE_RELATIVE, self._on_start_service)
 
@@ -309,6 +326,15 @@ class PlantNode(Node):
     def _command_age(self) -> float | None:
         return None if self._last_command_wall is None else time.monotonic() - self._last_command_wall
 
+    def _on_status(self, data: bytes) -> None:
+        """Any status of this vessel's controller (a step, or its idle heartbeat while it waits)."""
+        if self._controller_marker in data:
+            self._controller_heard = time.monotonic()
+
+    def controller_alive(self, now: float) -> bool:
+        """The controller published a status within ``CONTROLLER_ALIVE_S`` (steady)."""
+        return self._controller_heard is not None and now - self._controller_heard < CONTROLLER_ALIVE_S
+
     def _supervise(self) -> None:
         cfg = self.config
         now = time.monotonic()
@@ -319,7 +345,12 @@ class PlantNode(Node):
             waited = now - self._awaiting_since
             lost = self.watchdog.state == CMD_LOST
             hurry = lost and not self._late_command_seen  # dead, not merely late
-            if waited > self.lockstep_timeout_s or (hurry and waited > cfg.control_period_s):
+            # A controller whose heartbeat comes is alive and waiting for its own inputs (a
+            # neighbour's plant that is itself on its timeout): give it up to
+            # ALIVE_WAIT_FACTOR timeouts, so that both timeouts do not expire together.
+            waiting_alive = (not lost and self.controller_alive(now)
+                             and waited <= ALIVE_WAIT_FACTOR * self.lockstep_timeout_s)
+            if (waited > self.lockstep_timeout_s and not waiting_alive) or (hurry and waited > cfg.control_period_s):
                 # Dead controller: step with the watchdog output so that the run goes on.
                 self._step(self._watchdog_tau(now))
             elif waited > cfg.command_timeout_s and not lost and self._stall_warned_step != self.plant.k:
