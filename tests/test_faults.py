@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from usv_formation_msgs_py import conversions as cv
+from usv_formation_msgs_py.frames import time_to_ns
 from usv_formation_msgs_py import qos, topics
 from usv_plant_sim.plant import ThrustLimits
 from usv_plant_sim.plant_node import PlantNode
@@ -203,10 +204,12 @@ def test_enclave_path_is_filled_per_child():
 
 
 def _signal_leader_at(run, percent: int, sig: int) -> int:
-    """Wait for ``percent`` % progress of ``run``, send ``sig`` to its leader node; its pid."""
-    run.wait_for(lambda: f"({percent} %" in run.stderr(), 180.0, f"{percent} % progress")
+    """Wait for ``percent`` % progress of ``run``, send ``sig`` to its leader node; its pid.
+    The pid is looked up before (scanning /proc takes longer than a lockstep run's 10 %)."""
+    run.wait_for(lambda: "time starts" in run.stderr(), 180.0, "the graph to connect")
     pid = run.node_pid("leader_node", "usv0")
     assert pid is not None
+    run.wait_for(lambda: f"({percent} %" in run.stderr(), 180.0, f"{percent} % progress")
     os.kill(pid, sig)
     if sig == signal.SIGSTOP:
         run.stopped.append(pid)
@@ -365,35 +368,59 @@ def _assert_thrust_valid(timeline: dict) -> None:
 def test_killed_leader_followers_go_leader_lost_then_stopped(tmp_path, runs):
     """SIGKILL the leader with ``--on-failure continue``: the run goes on (the leader's plant on
     its watchdog), each follower enters LEADER_LOST once its last reference is older than
-    leader_timeout_s = 1 s of stamp time and STOPPED stop_after_s = 5 s later, slows down to
-    the hold point, publishes only finite thrust inside the limits, and nobody collides."""
+    leader_timeout_s = 1 s of stamp time and STOPPED stop_after_s = 5 s later, then holds a
+    point (within 2 m over 5 s, where driving on would be 5 m or more), publishes only finite
+    thrust inside the limits, and nobody collides."""
 
     out = tmp_path / "out"
-    run = runs(CASE1, out, "--set", "duration_s=36", "--on-failure", "continue")
-    _signal_leader_at(run, 30, signal.SIGKILL)
-    code = run.proc.wait(timeout=300)
+    # A long run, ended by Ctrl-C once both followers have been STOPPED for a while: a lockstep
+    # run is so fast before the kill that where 20 % progress is seen varies (24-60 s), and
+    # after it the run goes at the lost plant's pace (one period per period).
+    run = runs(CASE1, out, "--set", "duration_s=120", "--on-failure", "continue")
+    _signal_leader_at(run, 20, signal.SIGKILL)  # formed by then (converged at about 25 s)
+    logs = [out / "logs" / f"{fid}_follower.log" for fid in ("usv1", "usv2")]
+    run.wait_for(lambda: all(": STOPPED" in p.read_text(errors="replace") for p in logs), 120.0,
+                 "both followers STOPPED")
+    time.sleep(10.0)  # the observation window in STOPPED (10 s of stamp time at the lost plant's pace)
+    os.kill(run.proc.pid, signal.SIGINT)
+    code = run.proc.wait(timeout=120)
     err = run.stderr()
-    assert code == 1, err  # a failure happened, reported, the run went on to its end
+    assert code == 130, err  # Ctrl-C, after the failure was reported
     assert "usv0_leader" in err and "SIGKILL" in err, err
     assert run.children_gone() == []
     tl = _controller_timeline(out / "bag")
     last_ref = max(tl["reference"])
-    steps = round(36 / H)
+    steps = min(max(tl["status"][fid]) for fid in ("usv1", "usv2")) + 1  # recorded before the Ctrl-C
     for fid in ("usv1", "usv2"):
         status = tl["status"][fid]
-        assert max(status) == steps - 1  # the follower stepped to the end
         modes = [status[k][1] for k in sorted(status)]
         ks = sorted(status)
         k_lost = next(k for k, m in zip(ks, modes) if m == "LEADER_LOST")
         k_stop = next(k for k, m in zip(ks, modes) if m == "STOPPED")
         assert all(m == "OK" for k, m in zip(ks, modes) if k < k_lost)
-        # Ages in lockstep are stamp time: lost at the first step more than 1 s after the last reference.
-        assert (k_lost - last_ref) * H > 1.0 >= (k_lost - 1 - last_ref) * H - 1e-9, (fid, k_lost, last_ref)
+        # Ages in lockstep are stamp time, (stamp_k - stamp_ref) 1e-9 s: lost at the first step
+        # whose age exceeds 1 s. The bag's last reference may be one the follower never got
+        # (the leader died while it was on the wire), hence one step of slack.
+        def age(k: int) -> float:
+            return (time_to_ns(k * H) - time_to_ns(last_ref * H)) * 1e-9
+
+        assert 1.0 - H - 1e-9 <= age(k_lost) <= 1.0 + H + 1e-9, (fid, k_lost, last_ref, age(k_lost))
         assert abs((k_stop - k_lost) * H - 5.0) <= H + 1e-9, (fid, k_lost, k_stop)
         assert all(m == "STOPPED" for k, m in zip(ks, modes) if k >= k_stop)
-        speeds = tl["odom"][fid]
-        before = speeds[last_ref][2]
-        assert speeds[steps - 1][2] < 0.25 * before, (fid, before, speeds[steps - 1][2])
+        # Then stop: it holds the point where it stopped. An underactuated hull (tau_u >= 0)
+        # cannot brake or hold still against the current, it circles the point at a few tenths
+        # of a m/s; driving on at its speed at the loss (about 1 m/s) would take it more than 8 m
+        # away in the 8 s or more observed.
+        odom = tl["odom"][fid]
+        before = odom[last_ref][2]
+        # It may coast onto the hold point first (tau_u >= 0 cannot brake): judged over the last
+        # 5 s of at least 8 s observed in STOPPED.
+        assert (steps - k_stop) * H >= 8.0, (fid, k_stop)
+        k5 = steps - 1 - round(5 / H)
+        held = [math.dist(odom[k][:2], odom[k5][:2]) for k in range(k5, steps)]
+        assert max(held) < 2.0 < 5.0 * before, (fid, max(held), before)
+        tail = [odom[k][2] for k in range(steps - round(4 / H), steps)]
+        assert sum(tail) / len(tail) < 0.5 * before, (fid, before, tail)
     _assert_thrust_valid(tl)
     assert _min_distance(tl["odom"]) > 1.5  # d_safe of Case I
     # verify re-runs every controller up to its first off-nominal step, and says so.
@@ -403,8 +430,10 @@ def test_killed_leader_followers_go_leader_lost_then_stopped(tmp_path, runs):
     assert result.ok, result.problems
     for c in result.controllers:
         if c.role == "follower":
-            assert c.stopped_at == last_ref + 1 and "reference" in c.degraded_from, (c.stopped_at, c.degraded_from)
-            assert c.steps == last_ref + 1
+            # The first step without its reference (the bag's last may not have reached it).
+            assert c.stopped_at in (last_ref, last_ref + 1) and "reference" in c.degraded_from, \
+                (c.stopped_at, c.degraded_from)
+            assert c.steps == c.stopped_at
 
 
 def test_sigstop_leader_then_sigcont_recovers(tmp_path, runs):
