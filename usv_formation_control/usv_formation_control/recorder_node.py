@@ -574,6 +574,12 @@ def main(args: list[str] | None = None) -> int:
         print(f"recorder_node: {exc}", file=sys.stderr)
         code = 2
     finally:
+        # Finishing the bag must not be cut short: a further signal now (a second SIGTERM, or
+        # SIGINT and SIGTERM both after the orchestrator died) is ignored; SIGKILL stays the
+        # escalation. Seen: a KeyboardInterrupt raised inside the metadata write left a bag
+        # without its footer.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
