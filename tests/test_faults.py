@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import ros_context
 from conftest import marker_pids
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -59,22 +58,8 @@ def ros(monkeypatch):
     domain = random.randint(100, 200)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    executor = SingleThreadedExecutor(context=ctx)
-    nodes: list[Node] = []
-
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield ctx, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    ctx.try_shutdown()
+    with ros_context(domain) as harness:
+        yield harness
 
 
 class Observer(Node):

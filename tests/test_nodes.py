@@ -103,7 +103,7 @@ def test_core_modules_import_without_rclpy():
 # --- ROS, in process --------------------------------------------------------------------------
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from ros_harness import ros_context  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
@@ -126,29 +126,15 @@ def ros(monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
     domain = random.randint(100, 200)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    executor = SingleThreadedExecutor(context=ctx)
-    nodes: list[Node] = []
+    with ros_context(domain) as (ctx, executor, add):
+        def spin_until(cond, timeout: float, what: str) -> None:
+            deadline = time.monotonic() + timeout
+            while not cond():
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+                executor.spin_once(timeout_sec=0.01)
 
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    def spin_until(cond, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            executor.spin_once(timeout_sec=0.01)
-
-    yield ctx, add, spin_until
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    ctx.try_shutdown()
+        yield ctx, add, spin_until
 
 
 class Probe(Node):

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from ros_harness import ros_context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -56,22 +55,8 @@ def domain_id(monkeypatch) -> int:
 @pytest.fixture
 def ros(domain_id):
     """An rclpy context on a private domain with a SingleThreadedExecutor; everything torn down."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    executor = SingleThreadedExecutor(context=ctx)
-    nodes: list[Node] = []
-
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield ctx, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    ctx.try_shutdown()
+    with ros_context(domain_id) as harness:
+        yield harness
 
 
 class Controller(Node):
