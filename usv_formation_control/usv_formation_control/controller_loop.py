@@ -67,7 +67,7 @@ from .degraded_modes import HOLD, OK, OWN_ODOM_STALE, TRACK, ZERO_THRUST, Degrad
 from .follower import FollowerOutput
 from .leader import LeaderOutput
 from .node_config import FollowerNodeConfig, LeaderNodeConfig, stamp_of_step
-from .reference import extrapolate_frame, follower_reference
+from .reference import extrapolate_frame
 
 HOLD_COMMAND = "hold_command"
 """Action of a step without an own state while the odometry is not stale yet: the last
@@ -593,7 +593,7 @@ class FollowerLoop(_LoopBase):
             neighbours.append(dead_reckon(sample.value, dt))
         self.extrapolated_inputs += len(carried)
         ctrl = self.controller
-        formation = None if frame is None else follower_reference(ctrl.params, frame, ctrl.offset, ctrl._psi_prev)
+        formation = None if frame is None else ctrl.formation_reference(frame)
         leader_age = self._age(ref_sample, stamp_ns, now)
         odom_age = 0.0 if self.lockstep else now - self.own.samples[k].arrival
         verdict = self.modes.step(self._t(stamp_ns, now), leader_age, odom_age, self.reference.fresh.count,

@@ -47,10 +47,14 @@ class FollowerController:
         self.avoidance = CollisionAvoidance(self.avoidance.config)
         self._psi_prev = float(np.asarray(state, dtype=float)[2])
 
+    def formation_reference(self, frame: np.ndarray) -> ReferencePoint:
+        """This follower's desired state in the leader's frame (eq. 5 / 32), heading unwrapped
+        next to the previous step's."""
+        return follower_reference(self.params, frame, self.offset, self._psi_prev)
+
     def step(self, state: np.ndarray, frame: np.ndarray, neighbours: list[np.ndarray]) -> FollowerOutput:
         """One step on the leader's frame [x, y, psi, x', y', psi', x'', y'', psi''] at t_k."""
-        ref = follower_reference(self.params, frame, self.offset, self._psi_prev)
-        return self.step_reference(state, ref, neighbours)
+        return self.step_reference(state, self.formation_reference(frame), neighbours)
 
     def step_reference(self, state: np.ndarray, ref: ReferencePoint, neighbours: list[np.ndarray]) -> FollowerOutput:
         """One step on a given reference: the formation's (``step``) or a degraded mode's

@@ -134,11 +134,6 @@ class _VesselNodeConfig:
         "lockstep: steady time a step waits for a late leader reference before it goes on without it "
         "(absent until on time again); below the plants' lockstep_timeout_s (2 s), so that a dead "
         "leader does not take the followers' plants with it", "s", 0.01, 3600.0))
-    neighbour_timeout_s: float = field(default=5.0, metadata=_md(
-        "lockstep: the same for a neighbour's odometry; above the plants' lockstep_timeout_s, since a "
-        "neighbour's plant always publishes within it (on its watchdog when its controller is dead) and "
-        "waiting keeps every vessel on one time; only a dead plant makes a neighbour absent",
-        "s", 0.01, 3600.0))
     realtime_input_wait_s: float = field(default=0.05, metadata=_md(
         "realtime: steady time after the own odometry during which a step waits for the reference and "
         "neighbours of the same stamp before it uses the latest ones, extrapolated", "s", 0.0, 10.0))
@@ -193,6 +188,11 @@ class FollowerNodeConfig(_VesselNodeConfig):
     offset: tuple[float, float] = field(default=(0.0, 0.0), metadata=_md(
         "L_j = [Lx, Ly] in the leader's body frame (eq. 5)", "m", -1e4, 1e4))
     reference_filter: ReferenceFilterConfig = field(default_factory=ReferenceFilterConfig)
+    neighbour_timeout_s: float = field(default=5.0, metadata=_md(
+        "lockstep: the same for a neighbour's odometry; above the plants' lockstep_timeout_s, since a "
+        "neighbour's plant always publishes within it (on its watchdog when its controller is dead) and "
+        "waiting keeps every vessel on one time; only a dead plant makes a neighbour absent",
+        "s", 0.01, 3600.0))
     max_pending_steps: int = field(default=2000, metadata=_md(
         "Steps of inputs buffered ahead of the current one before the oldest are dropped", "1", 10, 1_000_000))
 
